@@ -1,0 +1,1 @@
+"""jaxmpc: differentiable, batched MPC for legged robots in JAX."""

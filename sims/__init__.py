@@ -1,0 +1,1 @@
+"""MuJoCo and MJX models, environments and rollouts for jaxmpc."""
