@@ -1,0 +1,240 @@
+"""The one place that holds jaxmpc's defaults, with their units.
+
+Defaults follow the 2020 Python version of the LAAS reactive-walking
+controller that the seed describes (``shared/REFERENCE.md``, section 2).
+Gains and physical quantities are pytree leaves (``vmap`` and ``grad`` over
+them); sizes and time steps are static. Robot quantities (mass, inertia,
+shoulders, reference height, standing pose) are computed from the Solo12 URDF
+through :mod:`jaxmpc.rbd`, never typed in.
+"""
+
+import functools
+import math
+
+import jax.numpy as jnp
+import numpy as np
+
+from jaxmpc.pytree import pytree_dataclass, static_field
+
+__all__ = [
+    "FOOT_FRAMES",
+    "STANDING_JOINTS",
+    "Timing",
+    "FootstepParams",
+    "SwingParams",
+    "MPCParams",
+    "WBCParams",
+    "RobotConstants",
+    "Params",
+    "default_state_weights",
+    "robot_constants",
+    "default_params",
+]
+
+FOOT_FRAMES = ("FL_FOOT", "FR_FOOT", "HL_FOOT", "HR_FOOT")
+"""Foot frames in the seed's order: front-left, front-right, hind-left, hind-right."""
+
+STANDING_JOINTS = (0.0, 0.8, -1.6, 0.0, 0.8, -1.6, 0.0, -0.8, 1.6, 0.0, -0.8, 1.6)
+"""Standing joint pose q0 [rad], (HAA, HFE, KFE) per leg in FL, FR, HL, HR order."""
+
+
+@pytree_dataclass
+class Timing:
+    """Time steps and horizon (all static).
+
+    Attributes:
+      dt: control (whole-body controller and physics) period [s].
+      dt_mpc: MPC time step [s].
+      horizon: MPC horizon [MPC steps]; one gait period of the default gaits.
+      gait_rows: rows of the gait matrix (eq. 18 uses 6).
+    """
+
+    dt: float = static_field(0.001)
+    dt_mpc: float = static_field(0.02)
+    horizon: int = static_field(16)
+    gait_rows: int = static_field(6)
+
+    @property
+    def k_mpc(self) -> int:
+        """Control steps per MPC step (20 at the defaults: the MPC runs at 50 Hz)."""
+        return int(round(self.dt_mpc / self.dt))
+
+
+@pytree_dataclass
+class FootstepParams:
+    """Footstep planner gains (seed section 3).
+
+    Attributes:
+      k_feedback: feedback gain k of eq. 22 [s] (MIT's 0.03).
+      max_deviation: largest horizontal distance of a footstep from its
+        shoulder [m].
+    """
+
+    k_feedback: jnp.ndarray = 0.03
+    max_deviation: jnp.ndarray = 0.12
+
+
+@pytree_dataclass
+class SwingParams:
+    """Foot trajectory generator settings (seed section 4).
+
+    Attributes:
+      apex_height: swing apex height h [m].
+      t_lock: the target is frozen this long before touch-down [s].
+    """
+
+    apex_height: jnp.ndarray = 0.05
+    t_lock: jnp.ndarray = 0.05
+
+
+def default_state_weights():
+    """State weights of eq. 83 in the order of eq. 47 [dimensionless].
+
+    Position weights ``[x y z roll pitch yaw] = [0.1 0.1 1 0.11 0.11 0.11]``;
+    linear-velocity weights ``2 sqrt(w_pos)``; angular-velocity weights
+    ``0.05 sqrt(w_angle)`` (the 2020 version).
+    """
+    pos = np.array([0.1, 0.1, 1.0, 0.11, 0.11, 0.11])
+    vel = np.concatenate([2.0 * np.sqrt(pos[:3]), 0.05 * np.sqrt(pos[3:])])
+    return np.concatenate([pos, vel])
+
+
+@pytree_dataclass
+class MPCParams:
+    """Centroidal MPC weights and limits (seed sections 6-8).
+
+    Attributes:
+      state_weights: diagonal of c_X of eqs. 80-83, shape (12,).
+      force_weight: w_f of eq. 83 (c_f = w_f I_12) [1/N^2].
+      mu: friction coefficient of the linearised cone, eqs. 64 and 78.
+      f_max: upper bound on each normal force, eq. 65 [N].
+    """
+
+    state_weights: jnp.ndarray = None
+    force_weight: jnp.ndarray = 1e-5
+    mu: jnp.ndarray = 0.9
+    f_max: jnp.ndarray = 25.0
+
+    def __post_init__(self):
+        if self.state_weights is None:
+            object.__setattr__(self, "state_weights", jnp.asarray(default_state_weights()))
+
+
+@pytree_dataclass
+class WBCParams:
+    """Whole-body (inverse-dynamics) controller gains (seed section 10, TSID 2020).
+
+    Attributes:
+      posture_kp: posture task stiffness [1/s^2]; posture_kd its damping [1/s].
+      posture_weight: posture task weight.
+      contact_kp: contact task stiffness [1/s^2]; contact_kd its damping [1/s].
+      mu: friction coefficient of the contact cones.
+      f_min: smallest normal force of a stance foot [N].
+      f_max: largest normal force of a stance foot [N].
+      force_weight: weight of the force-reference tasks.
+      foot_kp: swing-foot tracking stiffness [1/s^2]; foot_kd its damping [1/s].
+      foot_weight: swing-foot tracking weight.
+      torque_limit: joint torque bound [N m] (the real robot's 2.5 N m).
+      safety_q_limit: |q| bound per joint of a leg (HAA, HFE, KFE) [rad] past
+        which the safety layer takes over.
+      safety_v_limit: joint speed bound of the safety layer [rad/s].
+      safety_damping: joint damping of the safety controller [N m s/rad].
+    """
+
+    posture_kp: jnp.ndarray = 10.0
+    posture_kd: jnp.ndarray = 2.0 * math.sqrt(10.0)
+    posture_weight: jnp.ndarray = 1.0
+    contact_kp: jnp.ndarray = 100.0
+    contact_kd: jnp.ndarray = 2.0 * math.sqrt(100.0)
+    mu: jnp.ndarray = 0.9
+    f_min: jnp.ndarray = 1.0
+    f_max: jnp.ndarray = 25.0
+    force_weight: jnp.ndarray = 50.0
+    foot_kp: jnp.ndarray = 100.0
+    foot_kd: jnp.ndarray = 2.0 * math.sqrt(100.0)
+    foot_weight: jnp.ndarray = 500.0
+    torque_limit: jnp.ndarray = 2.5
+    safety_q_limit: jnp.ndarray = (1.2, 2.1, 3.14)
+    safety_v_limit: jnp.ndarray = 100.0
+    safety_damping: jnp.ndarray = 0.1
+
+    def __post_init__(self):
+        object.__setattr__(self, "safety_q_limit", jnp.asarray(self.safety_q_limit))
+
+
+@pytree_dataclass
+class RobotConstants:
+    """Robot quantities derived from the URDF at the standing pose.
+
+    Attributes:
+      mass: total mass m [kg].
+      inertia: composite rotational inertia about the CoM in base axes, bI of
+        eq. 52 [kg m^2], shape (3, 3).
+      shoulders: horizontal foot positions at the standing pose in the base
+        frame, l_shoulders of eqs. 15 and 20 [m], shape (3, 4) with z = 0.
+      height: reference CoM height h above the foot centres, eq. 44 [m].
+      q0: standing configuration in jaxmpc's convention (position, quaternion
+        x y z w, 12 joints), shape (19,), base at the origin.
+    """
+
+    mass: jnp.ndarray
+    inertia: jnp.ndarray
+    shoulders: jnp.ndarray
+    height: jnp.ndarray
+    q0: jnp.ndarray
+
+
+@functools.lru_cache(maxsize=None)
+def _solo12_constants():
+    from jaxmpc import rbd
+
+    model = rbd.build_model()
+    q0 = np.concatenate([[0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0], STANDING_JOINTS])
+    feet = np.stack([np.asarray(rbd.frame_placement(model, q0, name)[1]) for name in FOOT_FRAMES], axis=1)
+    com = np.asarray(rbd.center_of_mass(model, q0))
+    shoulders = feet.copy()
+    shoulders[2] = 0.0
+    return dict(
+        mass=float(rbd.total_mass(model)),
+        inertia=np.asarray(rbd.centroidal_inertia(model, q0)),
+        shoulders=shoulders,
+        height=float(com[2] - feet[2].mean()),
+        q0=q0,
+    )
+
+
+def robot_constants(dtype=None):
+    """Solo12's :class:`RobotConstants`, computed from its URDF (cached)."""
+    c = _solo12_constants()
+    return RobotConstants(**{k: jnp.asarray(v, dtype=dtype) for k, v in c.items()})
+
+
+@pytree_dataclass
+class Params:
+    """Every parameter of the controller, as one pytree."""
+
+    timing: Timing
+    footsteps: FootstepParams
+    swing: SwingParams
+    mpc: MPCParams
+    wbc: WBCParams
+    robot: RobotConstants
+
+
+def default_params(dtype=None) -> Params:
+    """The defaults of this module, with Solo12's robot constants.
+
+    Args:
+      dtype: floating dtype of every leaf (``None``: JAX's default).
+    """
+    import jax
+
+    p = Params(
+        timing=Timing(),
+        footsteps=FootstepParams(),
+        swing=SwingParams(),
+        mpc=MPCParams(),
+        wbc=WBCParams(),
+        robot=robot_constants(),
+    )
+    return jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype=dtype), p)
