@@ -24,6 +24,7 @@ __all__ = [
     "SwingParams",
     "MPCParams",
     "WBCParams",
+    "JointPDParams",
     "RobotConstants",
     "Params",
     "default_state_weights",
@@ -160,6 +161,20 @@ class WBCParams:
 
     def __post_init__(self):
         object.__setattr__(self, "safety_q_limit", jnp.asarray(self.safety_q_limit))
+
+
+@pytree_dataclass
+class JointPDParams:
+    """Joint-space PD towards q0, the baseline policy of the standing scenario
+    and of the bare-physics benchmarks (no gravity compensation).
+
+    Attributes:
+      kp: stiffness [N m/rad]; 20 keeps the sag of a standing Solo12 under 1 cm.
+      kd: damping [N m s/rad].
+    """
+
+    kp: jnp.ndarray = 20.0
+    kd: jnp.ndarray = 0.5
 
 
 @pytree_dataclass

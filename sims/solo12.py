@@ -1,0 +1,191 @@
+"""The Solo12 MuJoCo model, built from the example-robot-data URDF.
+
+Nothing of the robot is typed in here: links, joints, masses, inertias and
+the foot radius come from the installed URDF and its meshes. What this module
+adds is what a URDF cannot say: a free-floating base, a ground plane, sphere
+feet as the only colliding geoms, torque motors, a standing keyframe and
+solver settings chosen for MJX.
+
+Public functions:
+  foot_radius()          radius of the foot spheres [m], from the foot mesh.
+  build_spec(...)        the ``mujoco.MjSpec`` (edit it before compiling).
+  build_model(...)       the compiled ``mujoco.MjModel``.
+  standing_qpos(model)   the standing keyframe's qpos (feet on the ground).
+
+Conventions are MuJoCo's: qpos = [base position, base quaternion (w, x, y, z),
+12 joints], qvel = [base linear velocity (world frame), base angular velocity
+(base frame), 12 joint velocities]. Joints, motors and the foot sites follow
+the URDF's order FL, FR, HL, HR and (HAA, HFE, KFE) per leg.
+"""
+
+import functools
+
+import mujoco
+import numpy as np
+
+from jaxmpc import assets
+from jaxmpc.params import FOOT_FRAMES, STANDING_JOINTS
+
+__all__ = [
+    "JOINT_NAMES",
+    "TORQUE_LIMIT",
+    "foot_radius",
+    "build_spec",
+    "build_model",
+    "standing_qpos",
+]
+
+JOINT_NAMES = tuple(f"{leg}_{j}" for leg in ("FL", "FR", "HL", "HR") for j in ("HAA", "HFE", "KFE"))
+
+TORQUE_LIMIT = 2.5
+"""Motor torque bound [N m]: the real Solo12's 2.5 N m (the original controller
+clipped its torques there), not the URDF's ``effort="1000"``, which is a
+placeholder."""
+
+_FOOT_MESH = "package://example-robot-data/robots/solo_description/meshes/stl/with_foot/solo_foot.stl"
+
+
+@functools.lru_cache(maxsize=None)
+def foot_radius() -> float:
+    """Radius of Solo12's foot [m]: how far the foot mesh reaches below its frame.
+
+    The foot mesh is a disc centred on the ``*_FOOT`` frame, so a sphere of this
+    radius at that frame touches the ground where the real foot does.
+    """
+    spec = mujoco.MjSpec()
+    spec.add_mesh(name="foot", file=assets.resolve_package_uri(_FOOT_MESH))
+    spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_MESH, meshname="foot")
+    model = spec.compile()
+    # MuJoCo recentres meshes on their centre of mass; undo it to measure from the frame.
+    vert = model.mesh_vert[model.mesh_vertadr[0] : model.mesh_vertadr[0] + model.mesh_vertnum[0]]
+    rot = np.zeros(9)
+    mujoco.mju_quat2Mat(rot, model.mesh_quat[0])
+    vert = vert @ rot.reshape(3, 3).T + model.mesh_pos[0]
+    return float(-vert[:, 2].min())
+
+
+def build_spec(
+    friction: float = 1.0,
+    timestep: float = 0.001,
+    torque_limit: float = TORQUE_LIMIT,
+    solver_iterations: int = 4,
+    ls_iterations: int = 8,
+    visual: bool = False,
+) -> mujoco.MjSpec:
+    """The Solo12 scene as an editable ``MjSpec``.
+
+    Args:
+      friction: sliding friction coefficient between feet and ground.
+      timestep: physics time step [s] (1 ms, the original's control period).
+      torque_limit: symmetric motor torque bound [N m].
+      solver_iterations: constraint-solver iterations. 4 (with
+        ``ls_iterations`` 8) is the measured MJX speed/accuracy trade-off for
+        four point contacts; reverse-mode differentiation through MJX needs 1.
+      ls_iterations: line-search iterations of the Newton solver.
+      visual: keep the URDF's meshes as non-colliding geoms (group 1) for
+        rendering with CPU MuJoCo. MJX models leave them out.
+
+    Solver settings, chosen for MJX: Newton solver, pyramidal friction cones,
+    implicit-in-velocity Euler damping off (no joint damping is modelled),
+    explicit foot/ground contact pairs so no broad phase is needed.
+    """
+    if friction <= 0:
+        raise ValueError(f"friction must be positive, got {friction}")
+    if timestep <= 0:
+        raise ValueError(f"timestep must be positive [s], got {timestep}")
+    if torque_limit <= 0:
+        raise ValueError(f"torque_limit must be positive [N m], got {torque_limit}")
+    spec = mujoco.MjSpec.from_file(assets.solo12_urdf_path())
+    spec.compiler.fusestatic = False
+    spec.compiler.discardvisual = False
+    spec.modelname = "solo12"
+
+    for geom in list(spec.geoms):
+        if visual:
+            geom.contype = 0
+            geom.conaffinity = 0
+            geom.group = 1
+        else:
+            spec.delete(geom)
+    for mesh in list(spec.meshes):
+        if visual:
+            mesh.file = assets.resolve_package_uri(mesh.file)
+        else:
+            spec.delete(mesh)
+
+    base = spec.body("base_link")
+    base.add_freejoint(name="root")
+
+    opt = spec.option
+    opt.timestep = timestep
+    opt.solver = mujoco.mjtSolver.mjSOL_NEWTON
+    opt.iterations = solver_iterations
+    opt.ls_iterations = ls_iterations
+    opt.cone = mujoco.mjtCone.mjCONE_PYRAMIDAL
+    opt.integrator = mujoco.mjtIntegrator.mjINT_EULER
+    opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_EULERDAMP
+
+    spec.worldbody.add_geom(
+        name="floor",
+        type=mujoco.mjtGeom.mjGEOM_PLANE,
+        size=[0.0, 0.0, 0.05],
+        contype=0,
+        conaffinity=0,
+        friction=[friction, 0.005, 0.0001],
+    )
+    radius = foot_radius()
+    for name in FOOT_FRAMES:
+        foot = spec.body(name)
+        foot.add_site(name=name, pos=[0.0, 0.0, 0.0])
+        foot.add_geom(
+            name=f"{name}_sphere",
+            type=mujoco.mjtGeom.mjGEOM_SPHERE,
+            size=[radius, 0.0, 0.0],
+            contype=0,
+            conaffinity=0,
+            mass=0.0,
+            density=0.0,
+            friction=[friction, 0.005, 0.0001],
+        )
+        spec.add_pair(
+            name=f"{name}_floor",
+            geomname1="floor",
+            geomname2=f"{name}_sphere",
+            condim=3,
+            friction=[friction, friction, 0.005, 0.0001, 0.0001],
+        )
+
+    for joint in JOINT_NAMES:
+        spec.add_actuator(
+            name=joint,
+            target=joint,
+            trntype=mujoco.mjtTrn.mjTRN_JOINT,
+            ctrllimited=True,
+            ctrlrange=[-torque_limit, torque_limit],
+            gear=[1.0, 0, 0, 0, 0, 0],
+        )
+    for joint in JOINT_NAMES:
+        j = spec.joint(joint)
+        j.limited = False
+        j.actfrclimited = False
+    return spec
+
+
+def standing_qpos(model: mujoco.MjModel) -> np.ndarray:
+    """qpos of the standing pose: joints at q0, level base, feet on the ground."""
+    data = mujoco.MjData(model)
+    data.qpos[:] = 0.0
+    data.qpos[3] = 1.0
+    data.qpos[7:] = STANDING_JOINTS
+    mujoco.mj_kinematics(model, data)
+    feet_z = [data.site(name).xpos[2] for name in FOOT_FRAMES]
+    data.qpos[2] = foot_radius() - min(feet_z)
+    return data.qpos.copy()
+
+
+def build_model(**kwargs) -> mujoco.MjModel:
+    """Compile :func:`build_spec` (same arguments) with a ``standing`` keyframe."""
+    model = build_spec(**kwargs).compile()
+    spec = build_spec(**kwargs)
+    spec.add_key(name="standing", qpos=standing_qpos(model))
+    return spec.compile()
