@@ -1,0 +1,355 @@
+"""World, base and local frames: the MpcInterface of seed section 2 (eqs. 3-17).
+
+Frames: the world frame o, the base frame b (attached to the trunk) and the
+local frame l (under the base at the height of the lowest foot, yawed with
+the base, roll and pitch removed). Quaternions are (x, y, z, w) as in eq. 1.
+Per-foot arrays are (4, 3), one row per foot in the order FL, FR, HL, HR;
+shoulders are taken in the (3, 4) layout of ``RobotConstants.shoulders``
+(eq. 15). Every function is pure and safe under ``jit``, ``vmap`` and
+``grad``.
+
+Public functions and types:
+  rotation_x, rotation_y, rotation_z: elementary rotations.
+  rpy_to_rotation: eq. 3 (and eq. 6 as it should read).
+  rotation_to_rpy: the roll, pitch and yaw of eq. 3 from a rotation.
+  quaternion_to_rotation: the rotation of the (x, y, z, w) quaternion of eq. 1.
+  Transform: the pair (1R2, 1T2) of eq. 4.
+  transform_points, inverse_transform_points: eq. 4 and its inverse.
+  base_transform: oMb, eqs. 5-6.
+  lowest_foot_height: oz_min of eq. 7.
+  local_transform: oMl, eqs. 7-8.
+  base_velocities: eqs. 9-10.
+  MpcInterface: everything the rest of the loop uses, eqs. 3-17.
+  mpc_interface: builds an :class:`MpcInterface`.
+"""
+
+import jax.numpy as jnp
+
+from jaxmpc.pytree import pytree_dataclass
+
+__all__ = [
+    "rotation_x",
+    "rotation_y",
+    "rotation_z",
+    "rpy_to_rotation",
+    "rotation_to_rpy",
+    "quaternion_to_rotation",
+    "Transform",
+    "transform_points",
+    "inverse_transform_points",
+    "base_transform",
+    "lowest_foot_height",
+    "local_transform",
+    "base_velocities",
+    "MpcInterface",
+    "mpc_interface",
+]
+
+
+def _check_shape(name, x, shape):
+    if jnp.shape(x) != shape:
+        raise ValueError(f"{name} must have shape {shape}, got {jnp.shape(x)}")
+
+
+def _safe_atan2(y, x):
+    """atan2 that is 0 with a zero gradient at (0, 0) instead of NaN."""
+    origin = (x == 0) & (y == 0)
+    return jnp.where(origin, 0.0, jnp.arctan2(y, jnp.where(origin, 1.0, x)))
+
+
+def _safe_hypot(a, b):
+    """sqrt(a^2 + b^2) with a zero (not NaN) gradient at the origin."""
+    sq = a * a + b * b
+    positive = sq > 0
+    return jnp.where(positive, jnp.sqrt(jnp.where(positive, sq, 1.0)), 0.0)
+
+
+def rotation_x(angle):
+    """Rotation by ``angle`` [rad] about x, shape (..., 3, 3)."""
+    c, s = jnp.cos(angle), jnp.sin(angle)
+    one, zero = jnp.ones_like(c), jnp.zeros_like(c)
+    return jnp.stack(
+        [jnp.stack([one, zero, zero], -1), jnp.stack([zero, c, -s], -1), jnp.stack([zero, s, c], -1)], -2
+    )
+
+
+def rotation_y(angle):
+    """Rotation by ``angle`` [rad] about y, shape (..., 3, 3)."""
+    c, s = jnp.cos(angle), jnp.sin(angle)
+    one, zero = jnp.ones_like(c), jnp.zeros_like(c)
+    return jnp.stack(
+        [jnp.stack([c, zero, s], -1), jnp.stack([zero, one, zero], -1), jnp.stack([-s, zero, c], -1)], -2
+    )
+
+
+def rotation_z(angle):
+    """Rotation by ``angle`` [rad] about z, R_z of eqs. 3, 8 and 35, shape (..., 3, 3)."""
+    c, s = jnp.cos(angle), jnp.sin(angle)
+    one, zero = jnp.ones_like(c), jnp.zeros_like(c)
+    return jnp.stack(
+        [jnp.stack([c, -s, zero], -1), jnp.stack([s, c, zero], -1), jnp.stack([zero, zero, one], -1)], -2
+    )
+
+
+def rpy_to_rotation(rpy):
+    """Body-to-world rotation R = Rz(psi) Ry(theta) Rx(phi) of eq. 3.
+
+    Eq. 6 of the seed prints ``R_3(phi) R_3(theta) R_3(psi)``; the rotation it
+    means is this one (eq. 3).
+
+    Args:
+      rpy: (..., 3) roll phi, pitch theta, yaw psi [rad].
+
+    Returns:
+      (..., 3, 3) rotation matrix.
+    """
+    rpy = jnp.asarray(rpy)
+    return rotation_z(rpy[..., 2]) @ rotation_y(rpy[..., 1]) @ rotation_x(rpy[..., 0])
+
+
+def rotation_to_rpy(rotation):
+    """Roll, pitch and yaw of eq. 3 from a rotation matrix.
+
+    Pitch is returned in [-pi/2, pi/2]; at pitch = +-pi/2 (gimbal lock) roll
+    is taken as 0 and the gradient stays finite.
+
+    Args:
+      rotation: (..., 3, 3) rotation matrix.
+
+    Returns:
+      (..., 3) roll phi, pitch theta, yaw psi [rad].
+    """
+    r = jnp.asarray(rotation)
+    cos_pitch = _safe_hypot(r[..., 0, 0], r[..., 1, 0])
+    pitch = _safe_atan2(-r[..., 2, 0], cos_pitch)
+    locked = cos_pitch == 0
+    yaw = jnp.where(locked, _safe_atan2(-r[..., 0, 1], r[..., 1, 1]), _safe_atan2(r[..., 1, 0], r[..., 0, 0]))
+    roll = jnp.where(locked, 0.0, _safe_atan2(r[..., 2, 1], r[..., 2, 2]))
+    return jnp.stack([roll, pitch, yaw], -1)
+
+
+def quaternion_to_rotation(quaternion):
+    """Rotation matrix of a quaternion in the (x, y, z, w) order of eq. 1.
+
+    The quaternion need not be exactly unit (it is normalised implicitly),
+    but must not be zero.
+
+    Args:
+      quaternion: (..., 4) quaternion (x, y, z, w), i.e. (oa, ob, oc, od) of eq. 1.
+
+    Returns:
+      (..., 3, 3) body-to-world rotation oRb.
+    """
+    q = jnp.asarray(quaternion)
+    x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    s = 2.0 / jnp.sum(q * q, axis=-1)
+    rows = [
+        [1 - s * (y * y + z * z), s * (x * y - z * w), s * (x * z + y * w)],
+        [s * (x * y + z * w), 1 - s * (x * x + z * z), s * (y * z - x * w)],
+        [s * (x * z - y * w), s * (y * z + x * w), 1 - s * (x * x + y * y)],
+    ]
+    return jnp.stack([jnp.stack(row, -1) for row in rows], -2)
+
+
+@pytree_dataclass
+class Transform:
+    """A rigid transform 1M2 = (1R2, 1T2) of eq. 4.
+
+    Attributes:
+      rotation: 1R2, (3, 3).
+      translation: 1T2 [m], (3,).
+    """
+
+    rotation: jnp.ndarray
+    translation: jnp.ndarray
+
+
+def transform_points(transform, points):
+    """Eq. 4: 1p = 1R2 2p + 1T2.
+
+    Args:
+      transform: 1M2.
+      points: (..., 3) positions in frame 2 [m].
+
+    Returns:
+      (..., 3) the same positions in frame 1 [m].
+    """
+    return jnp.asarray(points) @ transform.rotation.T + transform.translation
+
+
+def inverse_transform_points(transform, points):
+    """The inverse of eq. 4: 2p = (1M2)^-1 1p = 1R2^T (1p - 1T2) (eqs. 11, 17).
+
+    Args:
+      transform: 1M2.
+      points: (..., 3) positions in frame 1 [m].
+
+    Returns:
+      (..., 3) the same positions in frame 2 [m].
+    """
+    return (jnp.asarray(points) - transform.translation) @ transform.rotation
+
+
+def base_transform(base_position, base_quaternion):
+    """oMb of eqs. 5-6: base position and orientation in the world frame.
+
+    Args:
+      base_position: (3,) [ox, oy, oz] of eq. 1 [m].
+      base_quaternion: (4,) (x, y, z, w) of eq. 1.
+
+    Returns:
+      :class:`Transform` oMb; its rotation equals Rz(psi) Ry(theta) Rx(phi)
+      (eq. 3; eq. 6 misprints it).
+    """
+    return Transform(rotation=quaternion_to_rotation(base_quaternion), translation=jnp.asarray(base_position))
+
+
+def lowest_foot_height(feet_world, contact=None):
+    """oz_min of eq. 7: the altitude of the lowest foot centre in the world frame.
+
+    With ``contact`` given, only feet in contact count (the z offset of seed
+    section 4); if no foot is in contact, all feet count.
+
+    Args:
+      feet_world: (4, 3) foot positions or in the world frame [m].
+      contact: optional (4,) contact flags (1 or True = stance).
+
+    Returns:
+      () oz_min [m].
+    """
+    z = jnp.asarray(feet_world)[..., 2]
+    lowest = jnp.min(z, axis=-1)
+    if contact is None:
+        return lowest
+    stance = jnp.asarray(contact) > 0
+    # Swing feet are replaced by the highest foot (not inf) so no inf can
+    # meet a zero cotangent in the backward pass.
+    masked = jnp.where(stance, z, jnp.max(z, axis=-1, keepdims=True))
+    return jnp.where(jnp.any(stance, axis=-1), jnp.min(masked, axis=-1), lowest)
+
+
+def local_transform(base_position, yaw, z_min):
+    """oMl of eqs. 7-8: translation [ox, oy, oz_min], rotation Rz(psi).
+
+    Args:
+      base_position: (3,) base position in the world frame [m] (only x, y used).
+      yaw: () yaw psi of the base [rad].
+      z_min: () oz_min of eq. 7 [m].
+
+    Returns:
+      :class:`Transform` oMl.
+    """
+    p = jnp.asarray(base_position)
+    return Transform(rotation=rotation_z(yaw), translation=jnp.stack([p[0], p[1], jnp.asarray(z_min, p.dtype)]))
+
+
+def base_velocities(base_rotation, linear_velocity_world, angular_velocity_world):
+    """Eqs. 9-10: base velocities in the base frame, b = (oRb)^-1 o.
+
+    Args:
+      base_rotation: (3, 3) oRb.
+      linear_velocity_world: (3,) oV_base [m/s].
+      angular_velocity_world: (3,) oW_base [rad/s].
+
+    Returns:
+      (bV_base (3,) [m/s], bW_base (3,) [rad/s]).
+    """
+    return base_rotation.T @ linear_velocity_world, base_rotation.T @ angular_velocity_world
+
+
+@pytree_dataclass
+class MpcInterface:
+    """Quantities of seed section 2 that the rest of the control loop uses.
+
+    Attributes:
+      oMb: base transform, eqs. 5-6.
+      oMl: local transform, eqs. 7-8.
+      z_min: oz_min of eq. 7 [m], ().
+      rpy: oRPY, roll pitch yaw of the base in the world frame [rad], (3,).
+      base_linear_velocity: bV_base of eq. 9 [m/s], (3,).
+      base_angular_velocity: bW_base of eq. 10 [rad/s], (3,).
+      com_local: lC of eq. 11 [m], (3,).
+      rpy_local: lRPY of eq. 12 [rad], (3,).
+      velocity_local: lV of eq. 13 (CoM velocity) [m/s], (3,).
+      angular_velocity_local: lW of eq. 14 [rad/s], (3,).
+      shoulders_world: oshoulders of eq. 16 [m], (4, 3).
+      feet_local: lr of eq. 17 [m], (4, 3).
+    """
+
+    oMb: Transform
+    oMl: Transform
+    z_min: jnp.ndarray
+    rpy: jnp.ndarray
+    base_linear_velocity: jnp.ndarray
+    base_angular_velocity: jnp.ndarray
+    com_local: jnp.ndarray
+    rpy_local: jnp.ndarray
+    velocity_local: jnp.ndarray
+    angular_velocity_local: jnp.ndarray
+    shoulders_world: jnp.ndarray
+    feet_local: jnp.ndarray
+
+
+def mpc_interface(
+    base_position,
+    base_quaternion,
+    base_linear_velocity,
+    base_angular_velocity,
+    feet_world,
+    com_world,
+    com_velocity_world,
+    shoulders,
+):
+    """The MpcInterface of seed section 2, eqs. 3-17.
+
+    The CoM position and velocity (oC, oV) come from the rigid-body model
+    (Pinocchio's role in the seed); the angular velocity is that of the base
+    (the seed's oW = oW_base).
+
+    Args:
+      base_position: (3,) base position in the world frame [m], eq. 1.
+      base_quaternion: (4,) base orientation (x, y, z, w), eq. 1.
+      base_linear_velocity: (3,) oV_base [m/s], eq. 2.
+      base_angular_velocity: (3,) oW_base [rad/s], eq. 2.
+      feet_world: (4, 3) foot centres or [m].
+      com_world: (3,) oC [m].
+      com_velocity_world: (3,) oV [m/s].
+      shoulders: (3, 4) lshoulders of eq. 15 [m], columns FL, FR, HL, HR
+        (the layout of ``RobotConstants.shoulders``).
+
+    Returns:
+      :class:`MpcInterface`.
+
+    Raises:
+      ValueError: if an argument has the wrong shape.
+    """
+    for name, x, shape in [
+        ("base_position", base_position, (3,)),
+        ("base_quaternion", base_quaternion, (4,)),
+        ("base_linear_velocity", base_linear_velocity, (3,)),
+        ("base_angular_velocity", base_angular_velocity, (3,)),
+        ("feet_world", feet_world, (4, 3)),
+        ("com_world", com_world, (3,)),
+        ("com_velocity_world", com_velocity_world, (3,)),
+        ("shoulders", shoulders, (3, 4)),
+    ]:
+        _check_shape(name, x, shape)
+    oMb = base_transform(base_position, base_quaternion)
+    rpy = rotation_to_rpy(oMb.rotation)
+    z_min = lowest_foot_height(feet_world)
+    oMl = local_transform(base_position, rpy[2], z_min)
+    b_v, b_w = base_velocities(oMb.rotation, jnp.asarray(base_linear_velocity), jnp.asarray(base_angular_velocity))
+    return MpcInterface(
+        oMb=oMb,
+        oMl=oMl,
+        z_min=z_min,
+        rpy=rpy,
+        base_linear_velocity=b_v,
+        base_angular_velocity=b_w,
+        com_local=inverse_transform_points(oMl, com_world),
+        rpy_local=rpy.at[2].set(0.0),
+        velocity_local=oMl.rotation.T @ jnp.asarray(com_velocity_world),
+        angular_velocity_local=oMl.rotation.T @ jnp.asarray(base_angular_velocity),
+        shoulders_world=transform_points(oMl, jnp.asarray(shoulders).T),
+        feet_local=inverse_transform_points(oMl, feet_world),
+    )
