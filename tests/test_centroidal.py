@@ -1,0 +1,266 @@
+"""Tests of the centroidal MPC QP (seed sections 6-9).
+
+References: the seed's equations written out again here with numpy, Pinocchio
+for the robot's mass and inertia, and OSQP on the seed's own matrices.
+"""
+
+import numpy as np
+import osqp
+import pinocchio as pin
+import pytest
+import scipy.sparse as sp
+
+import jax
+import jax.numpy as jnp
+
+from jaxmpc import assets
+from jaxmpc import centroidal as C
+from jaxmpc.params import FOOT_FRAMES, STANDING_JOINTS, MPCParams
+
+DT = 0.02
+N = 16
+
+seed_qp = jax.jit(C.seed_qp)
+condensed_qp = jax.jit(C.condensed_qp)
+rollout = jax.jit(C.rollout)
+
+
+@pytest.fixture(scope="module")
+def robot():
+    """Mass, inertia, feet and CoM height of Solo12 at the standing pose, from Pinocchio."""
+    model = pin.buildModelFromUrdf(assets.solo12_urdf_path(), pin.JointModelFreeFlyer())
+    data = model.createData()
+    q = np.concatenate([[0, 0, 0, 0, 0, 0, 1.0], STANDING_JOINTS])
+    pin.ccrba(model, data, q, np.zeros(model.nv))
+    pin.framesForwardKinematics(model, data, q)
+    feet = np.stack([data.oMf[model.getFrameId(name)].translation for name in FOOT_FRAMES])
+    com = pin.centerOfMass(model, data, q)
+    ground = feet[:, 2].mean()
+    feet_local = feet - np.array([com[0], com[1], ground])
+    return dict(
+        mass=float(data.Ig.mass),
+        inertia=np.array(data.Ig.inertia),
+        feet=feet_local,
+        height=float(com[2] - ground),
+    )
+
+
+def np_skew(v):
+    return np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
+
+
+def np_rz(yaw):
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
+
+
+def walking_problem(robot, n, rng, wz=0.3, vx=0.5, contacts=None):
+    """A walking-trot-like problem with the reference of eq. 47 and perturbed state."""
+    h = robot["height"]
+    k = np.arange(1, n + 1) * DT
+    yaw = wz * k
+    x_ref = np.zeros((n, 12))
+    x_ref[:, 0] = vx * np.sin(yaw) / wz
+    x_ref[:, 1] = -vx * (np.cos(yaw) - 1) / wz
+    x_ref[:, 2] = h
+    x_ref[:, 5] = yaw
+    x_ref[:, 6] = vx * np.cos(yaw)
+    x_ref[:, 7] = vx * np.sin(yaw)
+    x_ref[:, 11] = wz
+    x0 = np.zeros(12)
+    x0[:5] = [0.01, -0.005, h - 0.004, 0.02, -0.01]
+    x0[6:] = [vx - 0.05, 0.02, -0.01, 0.1, -0.05, wz - 0.05]
+    if contacts is None:
+        half = n // 2
+        phase = np.array([[1, 0, 0, 1]] * (half - 1) + [[1, 1, 1, 1]] + [[0, 1, 1, 0]] * (half - 1) + [[1, 1, 1, 1]])
+        contacts = phase[:n]
+    footholds = np.tile(robot["feet"], (n, 1, 1)) + rng.normal(scale=0.02, size=(n, 4, 3)) * [1, 1, 0]
+    return C.make_problem(x0, x_ref, footholds, contacts, robot["mass"], robot["inertia"], DT)
+
+
+def osqp_solve(P, q, A, l, u, eps=1e-10):
+    solver = osqp.OSQP()
+    solver.setup(
+        sp.csc_matrix(np.asarray(P)),
+        np.asarray(q),
+        sp.csc_matrix(np.asarray(A)),
+        np.asarray(l),
+        np.asarray(u),
+        eps_abs=eps,
+        eps_rel=eps,
+        max_iter=500000,
+        polishing=True,
+        verbose=False,
+    )
+    res = solver.solve()
+    assert res.info.status == "solved"
+    return res.x
+
+
+def test_seed_matrices_three_step_layout(robot):
+    """The seed's 3-step example: the block layout of eqs. 71, 72, 77 and the
+    blocks of eqs. 73, 75, 76, 78, 81, written out again here."""
+    rng = np.random.default_rng(0)
+    n = 3
+    contacts = np.array([[1, 0, 0, 1], [1, 1, 1, 1], [0, 1, 1, 0]])
+    prob = walking_problem(robot, n, rng, contacts=contacts)
+    params = MPCParams(mu=0.7, f_max=30.0, force_weight=2e-5)
+    seed = seed_qp(prob, params)
+    P, Q, M, N, L, K = (np.asarray(v) for v in (seed.P, seed.Q, seed.M, seed.N, seed.L, seed.K))
+    assert P.shape == (72, 72) and Q.shape == (72,)
+    assert M.shape == (72, 72) and N.shape == (72,)
+    assert L.shape == (60, 72) and K.shape == (60,)
+
+    x0, x_ref = np.asarray(prob.x0), np.asarray(prob.x_ref)
+    feet = np.asarray(prob.footholds)
+    A = np.eye(12)
+    A[:6, 6:] = DT * np.eye(6)
+    g = np.zeros(12)
+    g[8] = -9.81 * DT
+    centres = [x0[:3], x_ref[0, :3], x_ref[1, :3]]
+    yaws = [x0[5], x_ref[0, 5], x_ref[1, 5]]
+    B, E = [], []
+    for k in range(n):
+        inertia = np_rz(yaws[k]) @ robot["inertia"] @ np_rz(yaws[k]).T
+        b = np.zeros((12, 12))
+        for i in range(4):
+            b[6:9, 3 * i : 3 * i + 3] = DT * np.eye(3) / robot["mass"]
+            b[9:, 3 * i : 3 * i + 3] = DT * np.linalg.solve(inertia, np_skew(feet[k, i] - centres[k]))
+        B.append(b)
+        E.append(np.kron(np.diag(1.0 - contacts[k]), np.eye(3)))
+
+    def block(mat, r, c, rows=12):
+        return mat[rows * r : rows * (r + 1), 12 * c : 12 * (c + 1)]
+
+    zero = np.zeros((12, 12))
+    expected_m = [
+        [-np.eye(12), zero, zero, B[0], zero, zero],
+        [A, -np.eye(12), zero, zero, B[1], zero],
+        [zero, A, -np.eye(12), zero, zero, B[2]],
+        [zero, zero, zero, E[0], zero, zero],
+        [zero, zero, zero, zero, E[1], zero],
+        [zero, zero, zero, zero, zero, E[2]],
+    ]
+    for r in range(6):
+        for c in range(6):
+            np.testing.assert_allclose(block(M, r, c), expected_m[r][c], atol=1e-13, err_msg=f"M block {r},{c}")
+
+    D = np.kron(np.eye(3), np.eye(12)) - np.kron(np.eye(3, k=-1), A)
+    expected_n = np.concatenate([np.tile(-g, 3), np.zeros(36)])
+    expected_n[:12] += -A @ x0
+    expected_n[:36] += D @ x_ref.reshape(-1)
+    np.testing.assert_allclose(N, expected_n, atol=1e-13)
+
+    G = np.array([[1, 0, -0.7], [-1, 0, -0.7], [0, 1, -0.7], [0, -1, -0.7], [0, 0, -1]])
+    F_mu = np.kron(np.eye(4), G)
+    for r in range(3):
+        for c in range(6):
+            expected = F_mu if c == 3 + r else np.zeros((20, 12))
+            np.testing.assert_allclose(block(L, r, c, rows=20), expected, atol=0, err_msg=f"L block {r},{c}")
+    np.testing.assert_array_equal(K, 0.0)
+    expected_lower = np.full(60, -np.inf)
+    expected_lower[4::5] = -30.0
+    np.testing.assert_array_equal(np.asarray(seed.K_lower), expected_lower)
+
+    w = np.asarray(params.state_weights)
+    np.testing.assert_allclose(P, np.diag(np.concatenate([np.tile(w, 3), np.full(36, 2e-5)])), atol=0)
+    np.testing.assert_array_equal(Q, 0.0)
+
+
+def test_rollout_satisfies_seed_equalities(robot):
+    """States from eq. 67 under forces that are zero on swing feet satisfy M x = N."""
+    rng = np.random.default_rng(1)
+    n = N
+    prob = walking_problem(robot, n, rng)
+    seed = seed_qp(prob, MPCParams())
+    forces = rng.normal(size=(n, 4, 3)) * np.asarray(prob.contacts)[..., None]
+    states = np.asarray(rollout(prob, jnp.asarray(forces)))
+    x = np.concatenate([(states - np.asarray(prob.x_ref)).reshape(-1), forces.reshape(-1)])
+    np.testing.assert_allclose(np.asarray(seed.M) @ x, np.asarray(seed.N), atol=1e-12)
+
+
+def test_condensed_objective_equals_seed_objective(robot):
+    rng = np.random.default_rng(2)
+    n = N
+    prob = walking_problem(robot, n, rng)
+    params = MPCParams()
+    seed = seed_qp(prob, params)
+    cond = condensed_qp(prob, params)
+    for _ in range(3):
+        forces = rng.normal(scale=5.0, size=(n, 4, 3)) * np.asarray(prob.contacts)[..., None]
+        states = np.asarray(rollout(prob, jnp.asarray(forces))) - np.asarray(prob.x_ref)
+        x = np.concatenate([states.reshape(-1), forces.reshape(-1)])
+        f = forces.reshape(-1)
+        seed_cost = 0.5 * x @ np.asarray(seed.P) @ x + np.asarray(seed.Q) @ x
+        cond_cost = 0.5 * f @ np.asarray(cond.H) @ f + np.asarray(cond.q) @ f + float(cond.constant)
+        np.testing.assert_allclose(cond_cost, seed_cost, rtol=1e-12)
+    np.testing.assert_allclose(np.asarray(cond.H), np.asarray(cond.H).T, atol=1e-15)
+
+
+def test_condensed_solution_equals_seed_solution(robot):
+    """OSQP on the seed's matrices and on the condensed form: same forces (float64)."""
+    rng = np.random.default_rng(3)
+    n = N
+    prob = walking_problem(robot, n, rng)
+    params = MPCParams()
+    x_seed = osqp_solve(*C.seed_qp_stacked(seed_qp(prob, params)))
+    cond = condensed_qp(prob, params)
+    f_cond = osqp_solve(cond.H, cond.q, cond.A, cond.l, cond.u)
+    f_seed = x_seed[12 * n :]
+    assert np.linalg.norm(f_cond - f_seed) <= 1e-6 * np.linalg.norm(f_seed)
+    states = np.asarray(rollout(prob, jnp.asarray(f_cond.reshape(n, 4, 3))))
+    np.testing.assert_allclose(states - np.asarray(prob.x_ref), x_seed[: 12 * n].reshape(n, 12), atol=1e-7)
+
+
+def test_builders_are_differentiable(robot):
+    """grad of the condensed QP data through weights, mu and state: finite and
+    equal to central finite differences."""
+    rng = np.random.default_rng(4)
+    n = N
+    prob = walking_problem(robot, n, rng)
+    direction = rng.normal(size=(n * 12,))
+
+    def scalar(weights, x0):
+        cond = condensed_qp(prob.replace(x0=x0), MPCParams(state_weights=weights))
+        return direction @ cond.H @ direction + cond.q @ direction + cond.constant
+
+    scalar = jax.jit(scalar)
+    weights = MPCParams().state_weights
+    grads = jax.jit(jax.grad(scalar, argnums=(0, 1)))(weights, prob.x0)
+    eps = 1e-6
+    for arg, grad in zip((0, 1), grads):
+        base = (weights, prob.x0)
+        assert np.all(np.isfinite(np.asarray(grad)))
+        for i in range(12):
+            plus = [*base]
+            minus = [*base]
+            plus[arg] = base[arg].at[i].add(eps)
+            minus[arg] = base[arg].at[i].add(-eps)
+            fd = (scalar(*plus) - scalar(*minus)) / (2 * eps)
+            np.testing.assert_allclose(grad[i], fd, rtol=1e-5, atol=1e-8)
+
+
+@pytest.mark.parametrize(
+    "change, match",
+    [
+        (dict(x0=np.zeros(11)), "x0"),
+        (dict(x_ref=np.zeros((4, 11))), "x_ref"),
+        (dict(footholds=np.zeros((4, 4, 2))), "footholds"),
+        (dict(contacts=np.ones((3, 4))), "contacts"),
+        (dict(inertia=np.eye(2)), "inertia"),
+        (dict(dt=0.0), "dt"),
+    ],
+)
+def test_make_problem_rejects_bad_input(change, match):
+    args = dict(
+        x0=np.zeros(12),
+        x_ref=np.zeros((4, 12)),
+        footholds=np.zeros((4, 4, 3)),
+        contacts=np.ones((4, 4)),
+        mass=2.5,
+        inertia=np.eye(3),
+        dt=DT,
+    )
+    args.update(change)
+    with pytest.raises(ValueError, match=match):
+        C.make_problem(**args)
