@@ -1,0 +1,28 @@
+# Two commands set up a fresh machine and run the project:
+#   make demo   create .venv if missing, install jaxmpc with pinned dependencies, run `jaxmpc walk`
+#   make test   the same set-up, then the test suite
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+export JAX_COMPILATION_CACHE_DIR := $(CURDIR)/.jax_cache
+export JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS := 1
+
+.PHONY: setup demo test bench clean
+
+$(STAMP): pyproject.toml
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e '.[test]'
+	touch $(STAMP)
+
+setup: $(STAMP)
+
+demo: setup
+	$(BIN)/jaxmpc walk
+
+test: setup
+	$(BIN)/pytest -q
+
+clean:
+	rm -rf $(VENV) .jax_cache .pytest_cache
