@@ -38,6 +38,7 @@ import numpy as np
 import jax
 import jax.numpy as jnp
 
+from jaxmpc.frames import rotation_z
 from jaxmpc.params import MPCParams
 from jaxmpc.pytree import pytree_dataclass, static_field
 
@@ -54,7 +55,6 @@ __all__ = [
     "MPCResult",
     "make_problem",
     "skew",
-    "rotation_z",
     "friction_pyramid",
     "state_matrix",
     "gravity_vector",
@@ -289,20 +289,6 @@ def skew(v):
             jnp.stack([zero, -z, y], -1),
             jnp.stack([z, zero, -x], -1),
             jnp.stack([-y, x, zero], -1),
-        ],
-        -2,
-    )
-
-
-def rotation_z(yaw):
-    """Rotation R_z(yaw) about the vertical axis (eqs. 8, 35), shape (..., 3, 3)."""
-    c, s = jnp.cos(yaw), jnp.sin(yaw)
-    zero, one = jnp.zeros_like(c), jnp.ones_like(c)
-    return jnp.stack(
-        [
-            jnp.stack([c, -s, zero], -1),
-            jnp.stack([s, c, zero], -1),
-            jnp.stack([zero, zero, one], -1),
         ],
         -2,
     )
@@ -548,3 +534,54 @@ def rollout(problem: CentroidalProblem, forces):
         return x, x
 
     return jax.lax.scan(step, problem.x0, (b, flat))[1]
+
+
+def initial_solution(problem: CentroidalProblem) -> Solution:
+    """The first call's warm start: each stance foot carries ``m g / n_stance``
+    vertically at every step (zero on swing feet and in flight); zero duals."""
+    contacts = problem.contacts
+    n_stance = jnp.sum(contacts, axis=-1, keepdims=True)
+    safe = jnp.where(n_stance > 0, n_stance, 1.0)
+    fz = jnp.where(n_stance > 0, problem.mass * GRAVITY / safe, 0.0) * contacts
+    forces = jnp.zeros(contacts.shape + (3,), contacts.dtype).at[..., 2].set(fz)
+    return Solution(x=forces.reshape(-1), y=jnp.zeros(problem.horizon * N_FEET * N_CONE, contacts.dtype))
+
+
+def shift_solution(solution: Solution, horizon: int) -> Solution:
+    """The previous MPC call's iterate moved one step ahead (the original's
+    warm start): step k takes step k + 1's forces and duals, the last step
+    keeps its own."""
+
+    def shift(v):
+        steps = v.reshape(horizon, -1)
+        return jnp.concatenate([steps[1:], steps[-1:]], axis=0).reshape(v.shape)
+
+    return Solution(x=shift(solution.x), y=shift(solution.y))
+
+
+def _project_forces(forces, contacts, mu, f_max):
+    """A point of the force bounds near ``forces``: ``0 <= fz <= f_max`` on
+    stance feet, then ``|fx|, |fy| <= mu fz``, swing feet zero; non-finite
+    entries become zero first."""
+    forces = jnp.where(jnp.isfinite(forces), forces, 0.0)
+    fz = jnp.clip(forces[..., 2], 0.0, jnp.maximum(f_max, 0.0)) * contacts
+    bound = jnp.maximum(mu, 0.0) * fz
+    fxy = jnp.clip(forces[..., :2], -bound[..., None], bound[..., None])
+    return jnp.concatenate([fxy, fz[..., None]], axis=-1)
+
+
+def _reference_supported(problem: CentroidalProblem, f_max):
+    """Whether every step's stance feet can carry the reference vertically.
+
+    Holding the reference's vertical acceleration ``a*_k`` (eq. 62 with
+    ``X = X*``) takes a total normal force ``m (g + a*_k)``; with
+    ``0 <= fz <= f_max`` (eqs. 65-66) the feet in stance give at most
+    ``n_stance f_max``. ``a*_k`` is the change of the reference's vertical
+    velocity from step k to k + 1 (zero for step 0, whose start is the
+    measured state, and for the reference of eq. 44).
+    """
+    vz = problem.x_ref[:, 8]
+    accel = jnp.concatenate([jnp.zeros_like(vz[:1]), jnp.diff(vz)]) / problem.dt
+    demand = problem.mass * (GRAVITY + accel)
+    capacity = jnp.sum(problem.contacts, axis=-1) * f_max
+    return jnp.all((demand >= 0) & (demand <= capacity))

@@ -264,3 +264,25 @@ def test_make_problem_rejects_bad_input(change, match):
     args.update(change)
     with pytest.raises(ValueError, match=match):
         C.make_problem(**args)
+
+
+def test_initial_solution_carries_the_weight(robot):
+    rng = np.random.default_rng(5)
+    prob = walking_problem(robot, N, rng)
+    sol = C.initial_solution(prob)
+    forces = np.asarray(sol.x).reshape(N, 4, 3)
+    np.testing.assert_allclose(forces[..., 2].sum(-1), robot["mass"] * C.GRAVITY, rtol=1e-12)
+    np.testing.assert_array_equal(forces[..., 2][np.asarray(prob.contacts) == 0], 0.0)
+    np.testing.assert_array_equal(forces[..., :2], 0.0)
+    np.testing.assert_array_equal(np.asarray(sol.y), 0.0)
+
+
+def test_shift_solution_moves_one_step():
+    x = jnp.arange(N * 12.0)
+    y = -jnp.arange(N * 20.0)
+    shifted = C.shift_solution(C.Solution(x=x, y=y), N)
+    xs, ys = np.asarray(shifted.x).reshape(N, 12), np.asarray(shifted.y).reshape(N, 20)
+    np.testing.assert_array_equal(xs[:-1], np.asarray(x).reshape(N, 12)[1:])
+    np.testing.assert_array_equal(xs[-1], np.asarray(x).reshape(N, 12)[-1])
+    np.testing.assert_array_equal(ys[:-1], np.asarray(y).reshape(N, 20)[1:])
+    np.testing.assert_array_equal(ys[-1], np.asarray(y).reshape(N, 20)[-1])
