@@ -13,7 +13,16 @@ __all__ = ["example_robot_data_dir", "solo12_urdf_path", "resolve_package_uri"]
 
 @functools.lru_cache(maxsize=None)
 def example_robot_data_dir() -> str:
-    """The ``share/example-robot-data`` folder of the installed distribution."""
+    """The ``share/example-robot-data`` folder of the installed distribution.
+
+    The environment variable ``EXAMPLE_ROBOT_DATA_DIR``, when set, names such a
+    folder instead (a copy of the data on a machine without the package).
+    """
+    override = os.environ.get("EXAMPLE_ROBOT_DATA_DIR")
+    if override:
+        if not os.path.isdir(override):
+            raise RuntimeError(f"EXAMPLE_ROBOT_DATA_DIR={override} is not a folder")
+        return override
     try:
         dist = importlib.metadata.distribution("example-robot-data")
     except importlib.metadata.PackageNotFoundError as e:
