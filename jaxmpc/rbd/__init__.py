@@ -17,7 +17,9 @@ Convention (the one place it is stated; Pinocchio's free-flyer convention):
 ``FL_SHOULDER``, ``FL_FOOT``, ...), every joint (``FL_HAA``, ``FL_ANKLE``, ...)
 and ``root_joint``; a tuple of names stacks the results. Functions take one
 configuration: ``jax.vmap`` them for batches. All are safe under ``jit``,
-``vmap`` and ``grad`` and keep the dtype of the model and inputs.
+``vmap`` and ``grad`` and keep the dtype of the model and inputs; the public
+functions are jitted themselves (frame names and references static), so
+calls outside ``jit`` run compiled code too.
 """
 
 from jaxmpc.rbd.configuration import integrate, neutral

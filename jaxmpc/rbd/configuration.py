@@ -1,5 +1,6 @@
 """Configuration-space operations: neutral configuration and integration."""
 
+import jax
 import jax.numpy as jnp
 
 from jaxmpc.rbd.kinematics import base_placement, check_vector
@@ -26,6 +27,7 @@ def _quat_mul(a, b):
     return jnp.concatenate([aw * bv + bw * av + jnp.cross(av, bv), (aw * bw - av @ bv)[None]])
 
 
+@jax.jit
 def integrate(model: Model, q, v, dt):
     """Configuration reached from ``q`` moving at constant ``v`` for ``dt`` (Pinocchio's ``integrate``).
 
@@ -50,4 +52,5 @@ def integrate(model: Model, q, v, dt):
     Rw, pw = base_placement(q)
     quat = _quat_mul(q[3:7], dquat)
     quat = quat / jnp.sqrt(quat @ quat)
+    quat = jnp.where(quat @ q[3:7] < 0, -quat, quat)
     return jnp.concatenate([pw + Rw @ dp, quat, q[7:] + v[6:] * dt])

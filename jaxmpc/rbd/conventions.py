@@ -8,6 +8,7 @@ velocity in BASE axes (3), joint velocities]``. jaxmpc: quaternion
 arrays with any leading batch axes.
 """
 
+import jax
 import jax.numpy as jnp
 
 from jaxmpc.rbd.spatial import quaternion_to_rotation
@@ -22,6 +23,7 @@ def _check(x, name, minimum):
     return x
 
 
+@jax.jit
 def from_mujoco(qpos, qvel):
     """``(q, v)`` in jaxmpc's convention from MuJoCo's ``(qpos, qvel)``."""
     qpos, qvel = _check(qpos, "qpos", 7), _check(qvel, "qvel", 6)
@@ -32,6 +34,7 @@ def from_mujoco(qpos, qvel):
     return q, jnp.concatenate([lin, qvel[..., 3:]], -1)
 
 
+@jax.jit
 def to_mujoco(q, v):
     """MuJoCo's ``(qpos, qvel)`` from jaxmpc's ``(q, v)``."""
     q, v = _check(q, "q", 7), _check(v, "v", 6)

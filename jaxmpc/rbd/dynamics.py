@@ -9,6 +9,7 @@ static support matrix. Only the placements are a recursion (one batched step
 per tree depth).
 """
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -41,7 +42,7 @@ def _inertias(model: Model, R, p):
 def _composite(model: Model, inertias):
     """Composite inertias of every subtree, ``(m, h, I)`` summed over descendants."""
     subtree = tree_matrices(model.parent, model.order)["subtree"]
-    return tuple(jnp.tensordot(subtree, x, axes=1) for x in inertias)
+    return tuple(jnp.tensordot(subtree.astype(x.dtype), x, axes=1) for x in inertias)
 
 
 def _column_momenta(model: Model, q):
@@ -59,19 +60,26 @@ def _column_momenta(model: Model, q):
     return Rw, S, F, (m[0], h[0], I[0])
 
 
+@jax.jit
 def crba(model: Model, q):
     """Joint-space mass matrix ``M(q)`` (nv, nv) by the composite-rigid-body algorithm.
 
-    ``M[a, b] = S_a^T Ic_body(b) S_b`` where dof ``a`` supports dof ``b``, and
-    its symmetric; equal to Pinocchio's ``crba`` (both triangles filled).
+    ``M[a, b] = S_a^T Ic_body(b) S_b`` where dof ``a`` supports dof ``b``
+    (the CRBA's ``F = Ic S``, ``M = S^T F`` on the support pattern), mirrored
+    to an exactly symmetric matrix; equal to
+    Pinocchio's ``crba`` with both triangles filled.
     """
     q = check_vector(model, q, "nq", "q")
     _, S, F, _ = _column_momenta(model, q)
     G = S.T @ F.T
     K = tree_matrices(model.parent, model.order)["dof_supports"] > 0
-    return jnp.where(K, G, 0.0) + jnp.where(K.T & ~K, G.T, 0.0)
+    # Depth-first order puts ancestors at lower velocity indices: fill the upper
+    # triangle and mirror it.
+    U = jnp.where(np.triu(K), G, 0.0)
+    return U + jnp.triu(U, 1).T
 
 
+@jax.jit
 def rnea(model: Model, q, v, a):
     """Inverse dynamics ``tau = M(q) a + nle(q, v)`` (nv,) by the recursive Newton-Euler algorithm.
 
@@ -89,16 +97,18 @@ def rnea(model: Model, q, v, a):
     A = body_accelerations(model, S, V, v, a) - g
     m, h, I = _inertias(model, R, p)
     f = inertia_apply(m, h, I, A) + force_cross(V, inertia_apply(m, h, I, V))
-    F = jnp.tensordot(t["subtree"], f, axes=1)
+    F = jnp.tensordot(t["subtree"].astype(f.dtype), f, axes=1)
     return jnp.einsum("ak,ka->k", S, F[t["dof_body"]])
 
 
+@jax.jit
 def nonlinear_effects(model: Model, q, v):
     """Coriolis, centrifugal and gravity terms ``nle(q, v) = rnea(q, v, 0)`` (nv,)."""
     v = check_vector(model, v, "nv", "v")
     return rnea(model, q, v, jnp.zeros_like(v))
 
 
+@jax.jit
 def center_of_mass(model: Model, q):
     """Centre of mass of the whole robot in the world frame (3,) [m]."""
     q = check_vector(model, q, "nq", "q")
@@ -107,12 +117,14 @@ def center_of_mass(model: Model, q):
     return pw + Rw @ (jnp.sum(h, 0) / jnp.sum(m))
 
 
+@jax.jit
 def com_velocity(model: Model, q, v):
     """Velocity of the centre of mass in the world frame (3,) [m/s]: linear momentum over mass."""
     v = check_vector(model, v, "nv", "v")
     return com_jacobian(model, q) @ v
 
 
+@jax.jit
 def com_jacobian(model: Model, q):
     """Jacobian of the centre of mass (3, nv), world axes (Pinocchio's ``jacobianCenterOfMass``)."""
     q = check_vector(model, q, "nq", "q")
@@ -120,6 +132,7 @@ def com_jacobian(model: Model, q):
     return Rw @ F[:, :3].T / m
 
 
+@jax.jit
 def centroidal_inertia(model: Model, q):
     """Composite rotational inertia of the robot about its CoM, world axes (3, 3) [kg m^2].
 

@@ -12,6 +12,9 @@ References (``reference`` argument), as Pinocchio's ``ReferenceFrame``:
   ``"world"``: the world origin and axes (spatial velocity).
 """
 
+import functools
+
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -89,7 +92,7 @@ def motion_subspace(model: Model, R, p):
 
 def body_velocities(model: Model, S, v):
     """Spatial velocities (nbodies, 6) of the bodies in the base frame."""
-    support = tree_matrices(model.parent, model.order)["support"]
+    support = tree_matrices(model.parent, model.order)["support"].astype(S.dtype)
     return jnp.einsum("bk,ak,k->ba", support, S, v)
 
 
@@ -101,14 +104,14 @@ def body_accelerations(model: Model, S, V, v, a):
     constant, so they add no velocity-product term.
     """
     t = tree_matrices(model.parent, model.order)
-    support = t["support"]
+    support = t["support"].astype(S.dtype)
     Sj = S[:, 6:].T
     bias = motion_cross(V[t["dof_body"][6:]], Sj * v[6:, None])
     return jnp.einsum("bk,ak,k->ba", support, S, a) + support[:, 6:] @ bias
 
 
 def _frame_indices(model: Model, frame):
-    if isinstance(frame, (tuple, list)):
+    if isinstance(frame, tuple):
         return np.array([model.frame_index(f) for f in frame]), False
     return np.array([model.frame_index(frame)]), True
 
@@ -154,6 +157,7 @@ def _one(x, single):
     return x[0] if single else x
 
 
+@jax.jit
 def forward_kinematics(model: Model, q):
     """World placements of every body, in Pinocchio's joint order (root first).
 
@@ -170,6 +174,7 @@ def forward_kinematics(model: Model, q):
     return (Rw @ R)[inv], (pw + p @ Rw.T)[inv]
 
 
+@functools.partial(jax.jit, static_argnames=("frame",))
 def frame_placement(model: Model, q, frame):
     """World placement ``(R (3, 3), p (3,))`` of a frame (Pinocchio's ``oMf``).
 
@@ -191,6 +196,7 @@ def _frame_motion(model, q, v, a, idx):
     return frame_placements_in_base(model, R, p, idx), V[body], A
 
 
+@functools.partial(jax.jit, static_argnames=("frame", "reference"))
 def frame_velocity(model: Model, q, v, frame, reference="local_world_aligned"):
     """Spatial velocity ``[linear; angular]`` (6,) of a frame in ``reference``.
 
@@ -216,6 +222,7 @@ def _classical(acc, vel):
     return acc.at[..., :3].add(jnp.cross(vel[..., 3:], vel[..., :3]))
 
 
+@functools.partial(jax.jit, static_argnames=("frame", "reference"))
 def frame_classical_acceleration(model: Model, q, v, a, frame, reference="local_world_aligned"):
     """Classical acceleration ``[linear; angular]`` (6,) of a frame in ``reference``.
 
@@ -230,6 +237,7 @@ def frame_classical_acceleration(model: Model, q, v, a, frame, reference="local_
     return _one(_classical(acc, vel), single)
 
 
+@functools.partial(jax.jit, static_argnames=("frame", "reference"))
 def frame_jacobian(model: Model, q, frame, reference="local_world_aligned"):
     """Frame Jacobian (6, nv): ``frame_velocity = J v`` (Pinocchio's ``getFrameJacobian``)."""
     q = check_vector(model, q, "nq", "q")
@@ -238,13 +246,14 @@ def frame_jacobian(model: Model, q, frame, reference="local_world_aligned"):
     Rw, pw = base_placement(q)
     R, p = body_placements(model, q)
     S = motion_subspace(model, R, p)
-    support = tree_matrices(model.parent, model.order)["support"]
+    support = tree_matrices(model.parent, model.order)["support"].astype(S.dtype)
     body = np.array(model.frame_body)[idx]
     J = S.T[None] * support[body][:, :, None]
     Rf, pf = frame_placements_in_base(model, R, p, idx)
     return _one(jnp.swapaxes(express(Rw, pw, Rf, pf, J, reference), -1, -2), single)
 
 
+@functools.partial(jax.jit, static_argnames=("frame", "reference"))
 def frame_jdot_v(model: Model, q, v, frame, reference="local_world_aligned"):
     """Spatial drift (6,): Pinocchio's ``getFrameAcceleration`` with ``a = 0``.
 
@@ -258,6 +267,7 @@ def frame_jdot_v(model: Model, q, v, frame, reference="local_world_aligned"):
     return _one(acc, single)
 
 
+@functools.partial(jax.jit, static_argnames=("frame", "reference"))
 def frame_classical_jdot_v(model: Model, q, v, frame, reference="local_world_aligned"):
     """Classical drift (6,): :func:`frame_classical_acceleration` with ``a = 0``.
 

@@ -1,0 +1,336 @@
+"""Tests of jaxmpc.rbd against Pinocchio (float64), finite differences and float32."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from jaxmpc import params, rbd
+from jaxmpc.rbd.urdf import parse_urdf
+
+N = 100
+TOL = 1e-10
+PIN_REFS = {"local": pin.LOCAL, "local_world_aligned": pin.LOCAL_WORLD_ALIGNED, "world": pin.WORLD}
+# Feet, shoulders, the base and frames of every kind (joint, fixed joint, link).
+FRAMES = (
+    "FL_FOOT", "FR_FOOT", "HL_FOOT", "HR_FOOT",
+    "FL_SHOULDER", "FR_SHOULDER", "HL_SHOULDER", "HR_SHOULDER",
+    "base_link", "root_joint", "HR_KFE", "FL_ANKLE", "HL_UPPER_LEG",
+)  # fmt: skip
+
+
+def random_states(pin_model, n, seed, base_range=5.0):
+    """``n`` random (q, v, a): base anywhere in a box, uniform orientation, joints in [-pi, pi]."""
+    rng = np.random.default_rng(seed)
+    quat = rng.normal(size=(n, 4))
+    quat /= np.linalg.norm(quat, axis=1, keepdims=True)
+    nj = pin_model.nq - 7
+    q = np.concatenate([rng.uniform(-base_range, base_range, (n, 3)), quat, rng.uniform(-np.pi, np.pi, (n, nj))], 1)
+    return q, rng.normal(size=(n, pin_model.nv)), rng.normal(size=(n, pin_model.nv))
+
+
+def ours(model, q, v, a, frames):
+    out = {}
+    out["body_R"], out["body_p"] = rbd.forward_kinematics(model, q)
+    out["frame_R"], out["frame_p"] = rbd.frame_placement(model, q, frames)
+    for ref in rbd.REFERENCES:
+        out[f"velocity_{ref}"] = rbd.frame_velocity(model, q, v, frames, ref)
+        out[f"jacobian_{ref}"] = rbd.frame_jacobian(model, q, frames, ref)
+        out[f"classical_{ref}"] = rbd.frame_classical_acceleration(model, q, v, a, frames, ref)
+        out[f"jdot_v_{ref}"] = rbd.frame_jdot_v(model, q, v, frames, ref)
+        out[f"classical_jdot_v_{ref}"] = rbd.frame_classical_jdot_v(model, q, v, frames, ref)
+    out["com"] = rbd.center_of_mass(model, q)
+    out["com_velocity"] = rbd.com_velocity(model, q, v)
+    out["com_jacobian"] = rbd.com_jacobian(model, q)
+    out["crba"] = rbd.crba(model, q)
+    out["rnea"] = rbd.rnea(model, q, v, a)
+    out["nle"] = rbd.nonlinear_effects(model, q, v)
+    out["centroidal_inertia"] = rbd.centroidal_inertia(model, q)
+    return out
+
+
+def pinocchio(pm, q, v, a, frames):
+    pd = pm.createData()
+    out = {k: [] for k in ("body_R", "body_p", "frame_R", "frame_p", "com", "com_velocity", "com_jacobian")}
+    out.update({k: [] for k in ("crba", "rnea", "nle", "centroidal_inertia")})
+    for ref in PIN_REFS:
+        for k in ("velocity", "jacobian", "classical", "jdot_v", "classical_jdot_v", "dJ_v"):
+            out[f"{k}_{ref}"] = []
+    ids = [pm.getFrameId(f) for f in frames]
+    for qi, vi, ai in zip(q, v, a):
+        pin.forwardKinematics(pm, pd, qi, vi, ai)
+        pin.updateFramePlacements(pm, pd)
+        pin.computeJointJacobians(pm, pd, qi)
+        out["body_R"].append([pd.oMi[i].rotation.copy() for i in range(1, pm.njoints)])
+        out["body_p"].append([pd.oMi[i].translation.copy() for i in range(1, pm.njoints)])
+        out["frame_R"].append([pd.oMf[i].rotation.copy() for i in ids])
+        out["frame_p"].append([pd.oMf[i].translation.copy() for i in ids])
+        for name, ref in PIN_REFS.items():
+            out[f"velocity_{name}"].append([pin.getFrameVelocity(pm, pd, i, ref).vector for i in ids])
+            out[f"jacobian_{name}"].append([pin.getFrameJacobian(pm, pd, i, ref) for i in ids])
+            out[f"classical_{name}"].append([pin.getFrameClassicalAcceleration(pm, pd, i, ref).vector for i in ids])
+        pin.forwardKinematics(pm, pd, qi, vi, np.zeros(pm.nv))
+        pin.computeJointJacobiansTimeVariation(pm, pd, qi, vi)
+        for name, ref in PIN_REFS.items():
+            out[f"jdot_v_{name}"].append([pin.getFrameAcceleration(pm, pd, i, ref).vector for i in ids])
+            out[f"classical_jdot_v_{name}"].append(
+                [pin.getFrameClassicalAcceleration(pm, pd, i, ref).vector for i in ids]
+            )
+            out[f"dJ_v_{name}"].append([pin.getFrameJacobianTimeVariation(pm, pd, i, ref) @ vi for i in ids])
+        out["com"].append(pin.centerOfMass(pm, pd, qi, vi).copy())
+        out["com_velocity"].append(pd.vcom[0].copy())
+        out["com_jacobian"].append(pin.jacobianCenterOfMass(pm, pd, qi).copy())
+        M = pin.crba(pm, pd, qi)
+        out["crba"].append(np.triu(M) + np.triu(M, 1).T)
+        out["rnea"].append(pin.rnea(pm, pd, qi, vi, ai).copy())
+        out["nle"].append(pin.nonLinearEffects(pm, pd, qi, vi).copy())
+        pin.ccrba(pm, pd, qi, vi)
+        out["centroidal_inertia"].append(pd.Ig.inertia.copy())
+    return {k: np.asarray(x) for k, x in out.items()}
+
+
+@pytest.fixture(scope="module")
+def model():
+    return rbd.build_model()
+
+
+@pytest.fixture(scope="module")
+def pin_model():
+    return pin.buildModelFromUrdf(rbd.solo12_urdf_path(), pin.JointModelFreeFlyer())
+
+
+@pytest.fixture(scope="module")
+def states(pin_model):
+    return random_states(pin_model, N, seed=0)
+
+
+@pytest.fixture(scope="module")
+def results(model, pin_model, states):
+    fn = jax.jit(jax.vmap(lambda q, v, a: ours(model, q, v, a, FRAMES)))
+    mine = jax.tree_util.tree_map(np.asarray, fn(*states))
+    return mine, pinocchio(pin_model, *states, FRAMES)
+
+
+def assert_close(mine, theirs, key, tol=TOL):
+    err = np.abs(mine[key] - theirs[key]).max()
+    assert err < tol, f"{key}: max error {err:.3e} (tolerance {tol:.0e})"
+
+
+def test_tree_matches_pinocchio(model, pin_model):
+    assert model.nq == pin_model.nq and model.nv == pin_model.nv
+    assert model.joint_names == tuple(pin_model.names[1:])
+    assert set(model.frame_names) == {f.name for f in pin_model.frames} - {"universe"}
+    first_body = {}
+    for f in pin_model.frames:
+        if f.type == pin.FrameType.BODY:
+            first_body.setdefault(f.parentJoint, f.name)
+    assert model.body_names == tuple(first_body[j] for j in range(1, pin_model.njoints))
+    for k, pin_index in enumerate(model.order):
+        inertia = pin_model.inertias[pin_index + 1]
+        np.testing.assert_allclose(model.mass[k], inertia.mass, atol=1e-15)
+        np.testing.assert_allclose(model.com[k], inertia.lever, atol=1e-15)
+        np.testing.assert_allclose(model.inertia[k], inertia.inertia, atol=1e-15)
+        parent = -1 if model.parent[k] < 0 else model.order[model.parent[k]] + 1
+        assert parent == (pin_model.parents[pin_index + 1] if pin_index else -1)
+
+
+def test_total_mass_and_neutral(model, pin_model):
+    np.testing.assert_allclose(rbd.total_mass(model), pin.computeTotalMass(pin_model), atol=1e-14)
+    np.testing.assert_allclose(rbd.total_mass(model), 2.50000279, atol=1e-12)
+    np.testing.assert_array_equal(rbd.neutral(model), pin.neutral(pin_model))
+
+
+@pytest.mark.parametrize("key", ["body_R", "body_p", "frame_R", "frame_p"])
+def test_placements(results, key):
+    assert_close(*results, key)
+
+
+@pytest.mark.parametrize("ref", rbd.REFERENCES)
+@pytest.mark.parametrize("quantity", ["velocity", "jacobian", "classical"])
+def test_frame_velocity_jacobian_classical_acceleration(results, quantity, ref):
+    assert_close(*results, f"{quantity}_{ref}")
+
+
+@pytest.mark.parametrize("ref", rbd.REFERENCES)
+def test_jdot_v(results, ref):
+    mine, theirs = results
+    assert_close(mine, theirs, f"jdot_v_{ref}")
+    assert_close(mine, theirs, f"classical_jdot_v_{ref}")
+    # Which drift is dJ/dt v of the Jacobian in that reference (Pinocchio's
+    # getFrameJacobianTimeVariation): the classical one for LWA only.
+    drift = "classical_jdot_v" if ref == "local_world_aligned" else "jdot_v"
+    err = np.abs(mine[f"{drift}_{ref}"] - theirs[f"dJ_v_{ref}"]).max()
+    assert err < TOL, f"{drift}_{ref} vs dJ/dt v: {err:.3e}"
+
+
+@pytest.mark.parametrize("key", ["com", "com_velocity", "com_jacobian", "centroidal_inertia"])
+def test_center_of_mass_and_centroidal_inertia(results, key):
+    assert_close(*results, key)
+
+
+@pytest.mark.parametrize("key", ["crba", "rnea", "nle"])
+def test_dynamics(results, key):
+    # Torques reach ~1e2 N m at random speeds; compare relative to their scale.
+    mine, theirs = results
+    scale = max(1.0, np.abs(theirs[key]).max())
+    err = np.abs(mine[key] - theirs[key]).max() / scale
+    assert err < TOL, f"{key}: max relative error {err:.3e}"
+
+
+def test_crba_rnea_consistency(model, states):
+    """``rnea(q, v, a) = M(q) a + nle(q, v)``, and M symmetric positive definite."""
+    q, v, a = (x[:8] for x in states)
+    fn = jax.jit(jax.vmap(lambda q, v, a: (rbd.rnea(model, q, v, a), rbd.crba(model, q), rbd.nonlinear_effects(model, q, v))))
+    tau, M, nle = fn(q, v, a)
+    np.testing.assert_allclose(tau, np.einsum("bij,bj->bi", M, a) + nle, atol=1e-11)
+    np.testing.assert_array_equal(M, np.swapaxes(M, 1, 2))
+    assert np.linalg.eigvalsh(np.asarray(M)).min() > 0
+
+
+def test_integrate_matches_pinocchio(model, pin_model, states):
+    q, v, _ = states
+    fn = jax.jit(jax.vmap(lambda q, v, dt: rbd.integrate(model, q, v, dt)))
+    # Rotation angles |w dt| on both sides of the series/closed-form switch, and zero.
+    dts = np.array([0.0, 1e-4, 0.01, 0.05, 0.3, 1.0, 2.5, -0.7] * 2)
+    out = np.asarray(fn(q[:16], v[:16], dts))
+    ref = np.stack([pin.integrate(pin_model, qi, vi * dt) for qi, vi, dt in zip(q[:16], v[:16], dts)])
+    np.testing.assert_allclose(out, ref, atol=1e-12)
+
+
+def test_robot_constants_match_pinocchio(pin_model):
+    """``params.robot_constants()``: mass, standing-pose inertia, shoulders and height from Pinocchio."""
+    c = params.robot_constants()
+    q0 = np.asarray(c.q0)
+    pd = pin_model.createData()
+    pin.ccrba(pin_model, pd, q0, np.zeros(pin_model.nv))
+    com = pin.centerOfMass(pin_model, pd, q0)
+    pin.framesForwardKinematics(pin_model, pd, q0)
+    feet = np.stack([pd.oMf[pin_model.getFrameId(f)].translation for f in params.FOOT_FRAMES], 1)
+    np.testing.assert_allclose(c.mass, 2.50000279, atol=1e-12)
+    np.testing.assert_allclose(c.inertia, pd.Ig.inertia, atol=1e-12)
+    np.testing.assert_allclose(c.shoulders[:2], feet[:2], atol=1e-12)
+    np.testing.assert_allclose(c.height, com[2] - feet[2].mean(), atol=1e-12)
+
+
+def test_conventions_round_trip(states):
+    q, v, _ = states
+    qpos, qvel = rbd.to_mujoco(q, v)
+    np.testing.assert_array_equal(qpos[:, 3], q[:, 6])
+    q2, v2 = rbd.from_mujoco(qpos, qvel)
+    np.testing.assert_allclose(q2, q, atol=1e-15)
+    np.testing.assert_allclose(v2, v, atol=1e-14)
+    # The linear velocity is the base's, rotated to the world frame.
+    R = np.stack([pin.Quaternion(qi[6], *qi[3:6]).matrix() for qi in q[:4]])
+    np.testing.assert_allclose(qvel[:4, :3], np.einsum("bij,bj->bi", R, v[:4, :3]), atol=1e-14)
+
+
+def central_differences(f, x, eps=1e-6):
+    """Jacobian of ``f`` at ``x`` by central differences, evaluated in one vmapped call."""
+    steps = eps * np.eye(x.size)
+    out = jax.jit(jax.vmap(f))(np.concatenate([x + steps, x - steps]))
+    return np.moveaxis((out[: x.size] - out[x.size :]) / (2 * eps), 0, -1)
+
+
+def test_gradients_match_finite_differences(model, states):
+    """``jax.jacfwd`` and ``jax.grad`` through placements, RNEA, CRBA, integrate and the model."""
+    q, v, a = (np.asarray(x[3]) for x in states)
+
+    def with_joints(qj):
+        return jnp.concatenate([q[:7], qj])
+
+    checks = {
+        "foot": lambda qj: rbd.frame_placement(model, with_joints(qj), "FL_FOOT")[1],
+        "rnea": lambda qj: rbd.rnea(model, with_joints(qj), v, a),
+        "crba": lambda qj: rbd.crba(model, with_joints(qj))[6:9, 6:9].ravel(),
+    }
+    for name, f in checks.items():
+        err = np.abs(jax.jit(jax.jacfwd(f))(q[7:]) - central_differences(f, q[7:])).max()
+        assert err < 1e-6, f"{name}: jacfwd vs finite differences {err:.2e}"
+    # Reverse mode through integrate at zero velocity (the series branch of exp).
+    weights = np.arange(19.0)
+    step = lambda w: rbd.integrate(model, q, w, 0.01) @ weights
+    g = jax.jit(jax.grad(step))(np.zeros(18))
+    assert np.abs(g - central_differences(step, np.zeros(18))).max() < 1e-8
+    # Inertial parameters are leaves: d(sum tau)/d(body masses).
+    torque_sum = lambda m: rbd.rnea(model.replace(mass=m), q, v, a).sum()
+    dm = jax.jit(jax.grad(torque_sum))(model.mass)
+    assert np.abs(dm - central_differences(torque_sum, np.asarray(model.mass))).max() < 1e-6
+
+
+def test_float32_matches_float64(model, states):
+    model32 = rbd.build_model(dtype=jnp.float32)
+    assert model32.mass.dtype == jnp.float32
+    q, v, a = (x[:16] for x in states)
+    fn = jax.jit(jax.vmap(lambda m, q, v, a: ours(m, q, v, a, params.FOOT_FRAMES), in_axes=(None, 0, 0, 0)))
+    out32 = fn(model32, *(np.asarray(x, np.float32) for x in (q, v, a)))
+    out64 = fn(model, q, v, a)
+    for key, x in out32.items():
+        assert x.dtype == jnp.float32, key
+        scale = max(1.0, float(np.abs(out64[key]).max()))
+        err = float(np.abs(np.asarray(x, np.float64) - out64[key]).max()) / scale
+        assert err < 1e-5, f"{key}: float32 relative error {err:.2e}"
+
+
+URDF = """<robot name="test">
+  <link name="root"><inertial><origin xyz="0.01 -0.02 0.03" rpy="0.1 0.2 0.3"/><mass value="2.0"/>
+    <inertia ixx="0.02" ixy="0.001" ixz="-0.002" iyy="0.03" iyz="0.0015" izz="0.04"/></inertial></link>
+  <link name="a"><inertial><origin xyz="0.1 0 0" rpy="0 0.4 0"/><mass value="0.5"/>
+    <inertia ixx="0.001" ixy="0" ixz="0" iyy="0.002" iyz="0" izz="0.0025"/></inertial></link>
+  <link name="a_tip"><inertial><origin xyz="0 0.05 0"/><mass value="0.2"/>
+    <inertia ixx="0.0001" ixy="0" ixz="0" iyy="0.0002" iyz="0" izz="0.0002"/></inertial></link>
+  <link name="b"><inertial><mass value="0.3"/>
+    <inertia ixx="0.001" ixy="0.0001" ixz="0" iyy="0.001" iyz="0" izz="0.0015"/></inertial></link>
+  <link name="c"><inertial><origin xyz="0 0 -0.1"/><mass value="0.4"/>
+    <inertia ixx="0.002" ixy="0" ixz="0" iyy="0.002" iyz="0" izz="0.001"/></inertial></link>
+  <link name="marker"/>
+  <joint name="ja" type="revolute"><parent link="root"/><child link="a"/>
+    <origin xyz="0.2 0.1 0" rpy="0.3 -0.2 0.5"/><axis xyz="0 0.6 0.8"/><limit lower="-3" upper="3" effort="1" velocity="1"/></joint>
+  <joint name="ja_fix" type="fixed"><parent link="a"/><child link="a_tip"/>
+    <origin xyz="0.3 0 0.05" rpy="0 0 0.7"/></joint>
+  <joint name="jb" type="prismatic"><parent link="a_tip"/><child link="b"/>
+    <origin xyz="0 0.1 0" rpy="0.2 0 0"/><axis xyz="1 1 0"/><limit lower="-1" upper="1" effort="1" velocity="1"/></joint>
+  <joint name="jc" type="revolute"><parent link="root"/><child link="c"/>
+    <origin xyz="-0.2 0 -0.1"/><axis xyz="0 1 0"/><limit lower="-3" upper="3" effort="1" velocity="1"/></joint>
+  <joint name="jm" type="fixed"><parent link="c"/><child link="marker"/><origin xyz="0 0 -0.2"/></joint>
+</robot>
+"""
+
+
+def test_generic_urdf_matches_pinocchio(tmp_path):
+    """Unaligned axes, a prismatic joint, fixed links inside a chain, rotated inertias."""
+    path = tmp_path / "test.urdf"
+    path.write_text(URDF)
+    model = rbd.build_model(path)
+    pm = pin.buildModelFromUrdf(str(path), pin.JointModelFreeFlyer())
+    assert model.joint_names == tuple(pm.names[1:])
+    frames = ("marker", "a_tip", "b", "ja_fix", "c")
+    states = random_states(pm, 6, seed=1)
+    mine = jax.tree_util.tree_map(np.asarray, jax.jit(jax.vmap(lambda q, v, a: ours(model, q, v, a, frames)))(*states))
+    theirs = pinocchio(pm, *states, frames)
+    for key in mine:
+        assert_close(mine, theirs, key)
+
+
+def test_bad_inputs_raise(model, tmp_path):
+    q, v = rbd.neutral(model), jnp.zeros(model.nv)
+    with pytest.raises(ValueError, match="q must have shape"):
+        rbd.crba(model, q[:-1])
+    with pytest.raises(ValueError, match="v must have shape"):
+        rbd.nonlinear_effects(model, q, v[:-1])
+    with pytest.raises(ValueError, match="unknown frame"):
+        rbd.frame_placement(model, q, "NOSE")
+    with pytest.raises(ValueError, match="reference must be one of"):
+        rbd.frame_jacobian(model, q, "FL_FOOT", "base")
+    with pytest.raises(ValueError, match="does not exist"):
+        rbd.build_model(tmp_path / "missing.urdf")
+    with pytest.raises(ValueError, match="at least 7"):
+        rbd.from_mujoco(np.zeros(5), np.zeros(18))
+    bad = tmp_path / "continuous.urdf"
+    bad.write_text(URDF.replace('type="revolute"', 'type="continuous"', 1))
+    with pytest.raises(ValueError, match="supported types"):
+        parse_urdf(str(bad))
+    two_roots = tmp_path / "two_roots.urdf"
+    two_roots.write_text(URDF.replace('<link name="marker"/>', '<link name="marker"/><link name="loose"/>'))
+    with pytest.raises(ValueError, match="exactly one root"):
+        parse_urdf(str(two_roots))
