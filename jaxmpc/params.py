@@ -201,21 +201,24 @@ class RobotConstants:
 
 @functools.lru_cache(maxsize=None)
 def _solo12_constants():
+    import jax
+
     from jaxmpc import rbd
 
-    model = rbd.build_model()
-    q0 = np.concatenate([[0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0], STANDING_JOINTS])
-    feet = np.stack([np.asarray(rbd.frame_placement(model, q0, name)[1]) for name in FOOT_FRAMES], axis=1)
-    com = np.asarray(rbd.center_of_mass(model, q0))
-    shoulders = feet.copy()
-    shoulders[2] = 0.0
-    return dict(
-        mass=float(rbd.total_mass(model)),
-        inertia=np.asarray(rbd.centroidal_inertia(model, q0)),
-        shoulders=shoulders,
-        height=float(com[2] - feet[2].mean()),
-        q0=q0,
-    )
+    with jax.enable_x64(True):
+        model = rbd.build_model(dtype=jnp.float64)
+        q0 = np.concatenate([[0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0], STANDING_JOINTS])
+        feet = np.asarray(rbd.frame_placement(model, jnp.asarray(q0), FOOT_FRAMES)[1]).T
+        com = np.asarray(rbd.center_of_mass(model, jnp.asarray(q0)))
+        shoulders = feet.copy()
+        shoulders[2] = 0.0
+        return dict(
+            mass=float(rbd.total_mass(model)),
+            inertia=np.asarray(rbd.centroidal_inertia(model, jnp.asarray(q0))),
+            shoulders=shoulders,
+            height=float(com[2] - feet[2].mean()),
+            q0=q0,
+        )
 
 
 def robot_constants(dtype=None):
@@ -226,7 +229,12 @@ def robot_constants(dtype=None):
 
 @pytree_dataclass
 class Params:
-    """Every parameter of the controller, as one pytree."""
+    """Every parameter of the controller, as one pytree.
+
+    ``model`` is the rigid-body model (:class:`jaxmpc.rbd.Model`) the
+    controller computes kinematics and dynamics with; its inertial leaves are
+    parameters too (model error is a perturbation of them).
+    """
 
     timing: Timing
     footsteps: FootstepParams
@@ -234,6 +242,7 @@ class Params:
     mpc: MPCParams
     wbc: WBCParams
     robot: RobotConstants
+    model: object
 
 
 def default_params(dtype=None) -> Params:
@@ -244,6 +253,8 @@ def default_params(dtype=None) -> Params:
     """
     import jax
 
+    from jaxmpc import rbd
+
     p = Params(
         timing=Timing(),
         footsteps=FootstepParams(),
@@ -251,5 +262,6 @@ def default_params(dtype=None) -> Params:
         mpc=MPCParams(),
         wbc=WBCParams(),
         robot=robot_constants(),
+        model=rbd.build_model(),
     )
     return jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype=dtype), p)
