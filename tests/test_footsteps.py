@@ -143,19 +143,31 @@ def test_footsteps_fall_under_the_shoulders_at_zero_velocity(plan_fn):
                                    np.broadcast_to(SHOULDERS.T, (6, 4, 3))[stance], atol=1e-15)
 
 
+def test_solo12_footsteps_fall_under_its_urdf_shoulders_at_zero_velocity(plan_fn):
+    from jaxmpc.params import robot_constants
+
+    robot = robot_constants()
+    shoulders = np.asarray(robot.shoulders)
+    plan = jax.jit(F.footstep_plan, static_argnums=6)(gait_after(4), shoulders.T, shoulders, np.zeros(6), np.zeros(6),
+                                                      PARAMS, TIMING, robot.height)
+    stance = np.asarray(plan.contacts, bool)
+    np.testing.assert_allclose(np.asarray(plan.positions)[stance], np.broadcast_to(shoulders.T, (6, 4, 3))[stance],
+                               atol=1e-15)
+
+
 def test_gradient_with_respect_to_k_is_the_velocity_error():
     gait1 = gait_after(1)
     feet = SHOULDERS.T.copy()
     v = jnp.array([0.25, -0.1, 0.0, 0.0, 0.0, 0.1])
     v_ref = jnp.array([0.4, 0.05, 0.0, 0.0, 0.0, 0.2])
 
-    def foot_x_y(k):
+    def foot(k, axis):
         params = FootstepParams(k_feedback=k, max_deviation=0.5)
         plan = F.footstep_plan(gait1, feet, SHOULDERS, v, v_ref, params, TIMING, HEIGHT, GRAVITY)
-        return plan.positions[1, 1, :2]  # foot 1 lands at row 1: not clipped with this bound
+        return plan.positions[1, 1, axis]  # foot 1 lands at row 1: not clipped with this bound
 
-    jac = jax.jit(jax.jacobian(foot_x_y))(0.03)
-    np.testing.assert_allclose(jac, v[:2] - v_ref[:2], atol=1e-14)
+    grad = jax.jit(jax.grad(foot), static_argnums=1)
+    np.testing.assert_allclose([grad(0.03, 0), grad(0.03, 1)], v[:2] - v_ref[:2], atol=1e-14)
 
 
 def test_gradients_are_finite_at_rest(plan_fn):
