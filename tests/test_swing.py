@@ -156,3 +156,55 @@ def test_swing_step_vmap_and_grad(step_fn):
     for i in range(8):
         single = step_fn(state, feet, goals[i], swing, jnp.full(4, 0.08), jnp.full(4, 0.16), 0.0, PARAMS, DT)
         np.testing.assert_allclose(batched[i], single[1].position, atol=1e-15)
+
+
+def test_kinematic_walk_lands_feet_where_planned():
+    """Gait timing, frames, footstep plan and generators together, on a base moving at the reference velocity.
+
+    Swing commands are followed exactly and stance feet stay put; each foot must then touch down at
+    shoulder + t_stance / 2 v from the base (eqs. 20-21; feedback and prediction cancel the base motion).
+    """
+    from jaxmpc import frames
+    from jaxmpc import footsteps as F
+    from jaxmpc import gait as G
+    from jaxmpc.params import FootstepParams, Timing
+
+    timing = Timing()
+    shoulders = np.array([[0.2, 0.2, -0.2, -0.2], [0.12, -0.12, 0.12, -0.12], [0.0, 0.0, 0.0, 0.0]])
+    height, v = 0.2, np.array([0.3, 0.1, 0.0])
+    velocity = np.concatenate([v, np.zeros(3)])
+    fparams = FootstepParams(k_feedback=0.03, max_deviation=0.12)
+
+    @jax.jit
+    def control_step(gait_state, swing_state, feet, t, time_in_step):
+        base = jnp.array([v[0] * t, v[1] * t, height])
+        iface = frames.mpc_interface(base, jnp.array([0.0, 0.0, 0.0, 1.0]), v, jnp.zeros(3), feet, base, v, shoulders)
+        phase = G.phase_timing(gait_state, timing, time_in_step)
+        plan = F.footstep_plan(gait_state.gait, iface.feet_local, shoulders, velocity, velocity, fparams, timing,
+                               height, 9.81, time_in_step)
+        goals = frames.transform_points(iface.oMl, F.next_footholds(plan, iface.feet_local))
+        swing = phase.contact == 0
+        z_offset = frames.lowest_foot_height(feet, phase.contact)
+        swing_state, cmd = S.swing_step(swing_state, feet, goals, swing, phase.elapsed, phase.duration, z_offset,
+                                        PARAMS, timing.dt)
+        return swing_state, jnp.where(swing[:, None], cmd.position, feet), phase.contact, base
+
+    roll = jax.jit(lambda s: G.roll(s, timing))
+    gait_state = G.init_gait_state(G.library_gait("trot", timing), timing)
+    feet = jnp.asarray(shoulders.T)
+    swing_state = S.init_swing_state(feet)
+    previous = np.ones(4)
+    landings = []
+    for m in range(2 * timing.horizon):
+        for j in range(timing.k_mpc):
+            t = (m * timing.k_mpc + j) * timing.dt
+            new_state, new_feet, contact, base = control_step(gait_state, swing_state, feet, t, j * timing.dt)
+            for foot in np.flatnonzero((np.asarray(contact) == 1) & (previous == 0)):
+                landings.append(np.asarray(feet[foot]) - np.asarray(base) * np.array([1, 1, 0]) - shoulders[:, foot])
+            previous = np.asarray(contact)
+            swing_state, feet = new_state, new_feet
+        gait_state = roll(gait_state)
+    assert len(landings) == 6  # feet 1, 2 land at 0.16 s and 0.48 s, feet 0, 3 at 0.32 s
+    t_stance = timing.horizon // 2 * timing.dt_mpc
+    for offset in landings:
+        np.testing.assert_allclose(offset, [t_stance / 2 * v[0], t_stance / 2 * v[1], 0.0], atol=1e-9)
