@@ -109,6 +109,8 @@ def make_gait(matrix, timing: Timing) -> Gait:
         m = np.asarray(matrix, dtype=float)
     except jax.errors.TracerArrayConversionError:
         raise ValueError("make_gait needs a concrete gait matrix, not a traced one; build gaits outside jit") from None
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"a gait matrix is a (phases, 5) array of numbers; could not read it: {err}") from None
     if m.ndim != 2 or m.shape[1] != 5 or m.shape[0] == 0:
         raise ValueError(f"a gait matrix has shape (phases, 5) with phases >= 1, got {m.shape}")
     d, c = m[:, 0], m[:, 1:]

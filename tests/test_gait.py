@@ -122,6 +122,7 @@ def test_make_gait_merges_identical_phases_and_pads():
         ([[-1, 1, 0, 0, 1], [17, 0, 1, 1, 0]], "non-negative integers"),
         ([[8, 1, 0, 0], [8, 0, 1, 1]], "shape"),
         ([8, 1, 0, 0, 1], "shape"),
+        ([[8, 1, 0, 0, 1], [8, 0, 1, 1]], "\\(phases, 5\\)"),
         (np.zeros((0, 5)), "shape"),
         ([[8, 1, 0, 0, 1], [0, 0, 0, 0, 0], [8, 0, 1, 1, 0]], "pad the end"),
         ([[8, 1, 0, np.nan, 1], [8, 0, 1, 1, 0]], "finite"),
