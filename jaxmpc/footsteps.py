@@ -231,6 +231,12 @@ def _stance_run_lengths(seq, starts):
     return jnp.sum(jnp.cumprod(stance, axis=1), axis=1)
 
 
+def _landings(stance):
+    """(rows, 4) True where a foot's stance phase starts after a swing (never in row 0)."""
+    previous_swing = jnp.concatenate([jnp.zeros((1, 4), bool), ~stance[:-1]], axis=0)
+    return stance & previous_swing
+
+
 def footstep_plan(
     gait: Gait,
     feet_local,
@@ -286,8 +292,7 @@ def footstep_plan(
     t_remaining = jnp.broadcast_to((starts * timing.dt_mpc - time_in_step)[:, None], (rows, 4))
     targets = footstep_targets(shoulders, t_stance, t_remaining, velocity, velocity_ref, params, height, gravity)
     current = jnp.cumprod(stance, axis=0).astype(bool)
-    previous_swing = jnp.concatenate([jnp.zeros((1, 4), bool), ~stance[:-1]], axis=0)
-    landing = stance & previous_swing
+    landing = _landings(stance)
     row = jnp.arange(rows)[:, None]
     last_landing = jnp.maximum(jax.lax.cummax(jnp.where(landing, row, -1), axis=0), 0)
     landed = jnp.take_along_axis(targets, last_landing[..., None], axis=0)
@@ -335,9 +340,7 @@ def next_footholds(plan: FootstepPlan, feet_local):
     Returns:
       (4, 3) [m], local frame.
     """
-    stance = plan.contacts == 1
-    previous_swing = jnp.concatenate([jnp.zeros((1, 4), bool), ~stance[:-1]], axis=0)
-    landing = stance & previous_swing
+    landing = _landings(plan.contacts == 1)
     first = jnp.argmax(landing, axis=0)
     target = jnp.take_along_axis(plan.positions, first[None, :, None], axis=0)[0]
     return jnp.where(jnp.any(landing, axis=0)[:, None], target, jnp.asarray(feet_local))
