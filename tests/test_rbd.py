@@ -20,6 +20,10 @@ FRAMES = (
 )  # fmt: skip
 
 
+WHOLE_ROBOT = {"body_R", "body_p", "com", "com_velocity", "com_jacobian", "crba", "rnea", "nle", "centroidal_inertia"}
+"""Keys of :func:`ours` without a per-frame axis."""
+
+
 def random_states(pin_model, n, seed, base_range=5.0):
     """``n`` random (q, v, a): base anywhere in a box, uniform orientation, joints in [-pi, pi]."""
     rng = np.random.default_rng(seed)
@@ -178,14 +182,13 @@ def test_dynamics(results, key):
     assert err < TOL, f"{key}: max relative error {err:.3e}"
 
 
-def test_crba_rnea_consistency(model, states):
+def test_crba_rnea_consistency(results, states):
     """``rnea(q, v, a) = M(q) a + nle(q, v)``, and M symmetric positive definite."""
-    q, v, a = (x[:8] for x in states)
-    fn = jax.jit(jax.vmap(lambda q, v, a: (rbd.rnea(model, q, v, a), rbd.crba(model, q), rbd.nonlinear_effects(model, q, v))))
-    tau, M, nle = fn(q, v, a)
-    np.testing.assert_allclose(tau, np.einsum("bij,bj->bi", M, a) + nle, atol=1e-11)
-    np.testing.assert_array_equal(M, np.swapaxes(M, 1, 2))
-    assert np.linalg.eigvalsh(np.asarray(M)).min() > 0
+    mine, _ = results
+    a = states[2]
+    np.testing.assert_allclose(mine["rnea"], np.einsum("bij,bj->bi", mine["crba"], a) + mine["nle"], atol=1e-11)
+    np.testing.assert_array_equal(mine["crba"], np.swapaxes(mine["crba"], 1, 2))
+    assert np.linalg.eigvalsh(mine["crba"]).min() > 0
 
 
 def test_integrate_matches_pinocchio(model, pin_model, states):
@@ -236,39 +239,41 @@ def test_gradients_match_finite_differences(model, states):
     """``jax.jacfwd`` and ``jax.grad`` through placements, RNEA, CRBA, integrate and the model."""
     q, v, a = (np.asarray(x[3]) for x in states)
 
-    def with_joints(qj):
-        return jnp.concatenate([q[:7], qj])
+    def outputs(qj):
+        qq = jnp.concatenate([q[:7], qj])
+        foot = rbd.frame_placement(model, qq, "FL_FOOT")[1]
+        return jnp.concatenate([foot, rbd.rnea(model, qq, v, a), rbd.crba(model, qq)[6:9, 6:9].ravel()])
 
-    checks = {
-        "foot": lambda qj: rbd.frame_placement(model, with_joints(qj), "FL_FOOT")[1],
-        "rnea": lambda qj: rbd.rnea(model, with_joints(qj), v, a),
-        "crba": lambda qj: rbd.crba(model, with_joints(qj))[6:9, 6:9].ravel(),
-    }
-    for name, f in checks.items():
-        err = np.abs(jax.jit(jax.jacfwd(f))(q[7:]) - central_differences(f, q[7:])).max()
-        assert err < 1e-6, f"{name}: jacfwd vs finite differences {err:.2e}"
-    # Reverse mode through integrate at zero velocity (the series branch of exp).
+    err = np.abs(jax.jit(jax.jacfwd(outputs))(q[7:]) - central_differences(outputs, q[7:])).max()
+    assert err < 1e-6, f"jacfwd vs finite differences {err:.2e}"
+    # Reverse mode through integrate at zero velocity (the series branch of
+    # exp) and through the model: inertial parameters are leaves.
     weights = np.arange(19.0)
-    step = lambda w: rbd.integrate(model, q, w, 0.01) @ weights
-    g = jax.jit(jax.grad(step))(np.zeros(18))
-    assert np.abs(g - central_differences(step, np.zeros(18))).max() < 1e-8
-    # Inertial parameters are leaves: d(sum tau)/d(body masses).
-    torque_sum = lambda m: rbd.rnea(model.replace(mass=m), q, v, a).sum()
-    dm = jax.jit(jax.grad(torque_sum))(model.mass)
-    assert np.abs(dm - central_differences(torque_sum, np.asarray(model.mass))).max() < 1e-6
+
+    def scalar(x):
+        step = rbd.integrate(model, q, x[:18], 0.01) @ weights
+        return step + rbd.rnea(model.replace(mass=x[18:]), q, v, a).sum()
+
+    x = np.concatenate([np.zeros(18), np.asarray(model.mass)])
+    err = np.abs(jax.jit(jax.grad(scalar))(x) - central_differences(scalar, x)).max()
+    assert err < 1e-7, f"grad vs finite differences {err:.2e}"
 
 
-def test_float32_matches_float64(model, states):
+def test_float32_matches_float64(results, states):
+    """A float32 model on float32 inputs stays float32 and agrees with float64 to float32 rounding."""
     model32 = rbd.build_model(dtype=jnp.float32)
     assert model32.mass.dtype == jnp.float32
-    q, v, a = (x[:16] for x in states)
-    fn = jax.jit(jax.vmap(lambda m, q, v, a: ours(m, q, v, a, params.FOOT_FRAMES), in_axes=(None, 0, 0, 0)))
-    out32 = fn(model32, *(np.asarray(x, np.float32) for x in (q, v, a)))
-    out64 = fn(model, q, v, a)
+    n = 16
+    feet = params.FOOT_FRAMES
+    assert FRAMES[: len(feet)] == feet
+    fn = jax.jit(jax.vmap(lambda q, v, a: ours(model32, q, v, a, feet)))
+    out32 = fn(*(np.asarray(x[:n], np.float32) for x in states))
+    mine, _ = results
     for key, x in out32.items():
         assert x.dtype == jnp.float32, key
-        scale = max(1.0, float(np.abs(out64[key]).max()))
-        err = float(np.abs(np.asarray(x, np.float64) - out64[key]).max()) / scale
+        ref = mine[key][:n] if key in WHOLE_ROBOT else mine[key][:n, : len(feet)]
+        scale = max(1.0, float(np.abs(ref).max()))
+        err = float(np.abs(np.asarray(x, np.float64) - ref).max()) / scale
         assert err < 1e-5, f"{key}: float32 relative error {err:.2e}"
 
 
