@@ -339,3 +339,21 @@ def test_bad_inputs_raise(model, tmp_path):
     two_roots.write_text(URDF.replace('<link name="marker"/>', '<link name="marker"/><link name="loose"/>'))
     with pytest.raises(ValueError, match="exactly one root"):
         parse_urdf(str(two_roots))
+
+
+def test_benchmark_runs_and_reports(capsys):
+    import argparse
+
+    from jaxmpc.benchmarks import rbd as bench
+
+    parser = argparse.ArgumentParser()
+    bench.add_arguments(parser)
+    args = parser.parse_args(["--batch-sizes", "2", "--device", "cpu", "--min-time", "0.01", "--pinocchio-states", "3"])
+    figures = bench.run(args)
+    assert [r["function"] for r in figures["rows"]] == list(bench.FUNCTIONS)
+    assert all(r["batch"] == 2 and r["calls_per_s"] > 0 for r in figures["rows"])
+    assert set(figures["pinocchio"]) == set(bench.FUNCTIONS) and figures["pinocchio_states"] == 2
+    assert "pinocchio (1 core)" in capsys.readouterr().out
+    for bad in (["--batch-sizes", "0,4"], ["--batch-sizes", "x"], ["--min-time", "-1"], ["--device", "tpu"]):
+        with pytest.raises(SystemExit):
+            parser.parse_args(bad)
