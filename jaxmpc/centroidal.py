@@ -38,6 +38,8 @@ import numpy as np
 import jax
 import jax.numpy as jnp
 
+from jaxmpc import qp
+from jaxmpc.qp.api import BATCH_AXIS
 from jaxmpc.frames import rotation_z
 from jaxmpc.params import MPCParams
 from jaxmpc.pytree import pytree_dataclass, static_field
@@ -67,6 +69,7 @@ __all__ = [
     "initial_solution",
     "shift_solution",
     "solve",
+    "solve_batch",
 ]
 
 GRAVITY = 9.81
@@ -166,8 +169,7 @@ class CondensedQP:
       q: (12n,) linear term S^T W (c - X*).
       constant: 1/2 (c - X*)^T W (c - X*), the cost of zero forces.
       A: (20n, 12n) friction rows, block-diagonal: G of eq. 78 per foot and
-        step; swing feet keep the rows with ``f_max = 0``, which fixes their
-        forces at zero.
+        step.
       l, u: (20n,) row bounds.
       cone: (n, 4, 5, 3) the diagonal blocks of ``A`` (for solvers that use
         the structure).
@@ -488,10 +490,12 @@ def condensed_qp(problem: CentroidalProblem, params: MPCParams) -> CondensedQP:
     ``H[j, l] = b_j^T diag(dt^2 P_jl w_pos + V_jl w_vel) b_l`` with integer
     tables ``P``, ``V`` (no 12n x 12n product is formed).
 
-    Swing feet (``E_k`` rows of eq. 76): their columns of ``B_k`` are zeroed
-    and their ``-fz`` row gets ``f_max = 0``, so the friction rows fix their
-    forces at exactly zero while shapes stay static; the optimum equals that
-    of :func:`seed_qp`.
+    Swing feet (``E_k`` rows of eq. 76) keep their variables and rows, so
+    shapes stay static: their columns of ``B_k`` are zeroed, their ``-fz``
+    row becomes the equality ``-fz = 0`` and their four tangential rows are
+    left free. Their forces then enter only ``w_f |f|^2`` and are zero at the
+    optimum, with one active row each (no degenerate active set); the
+    optimum equals that of :func:`seed_qp`. :func:`solve` zeroes them exactly.
     """
     dtype = problem.x0.dtype
     params = _params_as(params, dtype)
@@ -509,7 +513,11 @@ def condensed_qp(problem: CentroidalProblem, params: MPCParams) -> CondensedQP:
     q = jnp.einsum("jai,ja->ji", b, moment).reshape(-1)
     constant = 0.5 * jnp.sum(err * werr)
     g_blocks = jnp.broadcast_to(friction_pyramid(params.mu), (n, N_FEET, N_CONE, 3))
-    lower, upper = _row_bounds(params.f_max * problem.contacts, n, dtype)
+    lower, upper = _row_bounds(params.f_max, n, dtype)
+    swing = (problem.contacts < 0.5)[..., None]
+    tangential = jnp.arange(N_CONE) < 4
+    lower = jnp.where(swing, jnp.where(tangential, -jnp.inf, 0.0), lower.reshape(n, N_FEET, N_CONE)).reshape(-1)
+    upper = jnp.where(swing & tangential, jnp.inf, upper.reshape(n, N_FEET, N_CONE)).reshape(-1)
     return CondensedQP(
         H=h,
         q=q,
@@ -585,3 +593,104 @@ def _reference_supported(problem: CentroidalProblem, f_max):
     demand = problem.mass * (GRAVITY + accel)
     capacity = jnp.sum(problem.contacts, axis=-1) * f_max
     return jnp.all((demand >= 0) & (demand <= capacity))
+
+
+def _status(valid, converged, supported):
+    return jnp.where(
+        ~valid,
+        STATUS_INVALID,
+        jnp.where(~converged, STATUS_SOLVER_FAILED, jnp.where(supported, STATUS_SOLVED, STATUS_UNSUPPORTED)),
+    ).astype(jnp.int32)
+
+
+def solve(problem: CentroidalProblem, params: MPCParams, warm=None, *, settings=None, axis_name=None, **overrides):
+    """One MPC call: build the condensed QP, solve it with ADMM, hand on f_0
+    and X_1 (section 9).
+
+    Args:
+      problem: a :class:`CentroidalProblem` (unbatched; see
+        :func:`solve_batch`).
+      params: weights and limits (leaves: state_weights, force_weight, mu,
+        f_max).
+      warm: the previous call's ``result.solution`` shifted by
+        :func:`shift_solution`; ``None`` uses :func:`initial_solution`.
+      settings, overrides: :func:`jaxmpc.qp.solve` settings (its defaults,
+        OSQP's, when none are given).
+      axis_name: the ``vmap`` axis name when called under ``vmap`` (lets
+        the solver refactor only when some member changes rho).
+
+    Returns:
+      An :class:`MPCResult`. When the solver does not converge or the
+      parameters are invalid, the forces handed on (and kept as the next warm
+      start) are the warm start's forces projected onto the force bounds
+      (``fallback`` is True): finite and within the friction pyramid. When
+      the QP converged but the bounds cannot carry the reference
+      (``STATUS_UNSUPPORTED``), the QP's optimum is handed on.
+    """
+    dtype = problem.x0.dtype
+    n = problem.horizon
+    params = _params_as(params, dtype)
+    valid = (params.mu >= 0) & (params.f_max >= 0) & (problem.mass > 0)
+    bounded = params.replace(mu=jnp.maximum(params.mu, 0.0), f_max=jnp.maximum(params.f_max, 0.0))
+    if warm is None:
+        warm = initial_solution(problem)
+    cond = condensed_qp(problem, bounded)
+    res = qp.solve(
+        qp.Dense(cond.H),
+        cond.q,
+        qp.BlockDiagonal(cond.cone.reshape(n * N_FEET, N_CONE, 3)),
+        cond.l,
+        cond.u,
+        x0=warm.x,
+        y0=warm.y,
+        settings=settings,
+        axis_name=axis_name,
+        **overrides,
+    )
+    converged = res.status == qp.status.SOLVED
+    use = valid & converged
+    contacts = problem.contacts
+    solved = res.x.reshape(n, N_FEET, 3) * contacts[..., None]
+    fallback = _project_forces(warm.x.reshape(n, N_FEET, 3), contacts, bounded.mu, bounded.f_max)
+    forces = jnp.where(use, solved, fallback)
+    trajectory = rollout(problem, forces)
+    status = _status(valid, converged, _reference_supported(problem, bounded.f_max))
+    return MPCResult(
+        f0_local=forces[0],
+        f0_world=forces[0] @ problem.rotation.T,
+        x1=trajectory[0],
+        trajectory=trajectory,
+        forces=forces,
+        status=status,
+        qp_status=res.status,
+        iterations=res.iterations,
+        fallback=~use,
+        solution=Solution(x=forces.reshape(-1), y=jnp.where(use, res.y, 0.0)),
+    )
+
+
+_PARAM_NDIM = {"state_weights": 1, "force_weight": 0, "mu": 0, "f_max": 0}
+
+
+def solve_batch(problems: CentroidalProblem, params: MPCParams, warm=None, *, settings=None, **overrides):
+    """:func:`solve` over a batch of robots (leading axis of ``problems`` and
+    of ``warm``).
+
+    Each leaf of ``params`` is batched when it has one more axis than in
+    :class:`~jaxmpc.params.MPCParams` (``state_weights`` (B, 12), the others
+    (B,)), else shared by every robot.
+    """
+    batch = problems.x0.shape[0]
+    dtype = problems.x0.dtype
+    leaves = {}
+    for name, ndim in _PARAM_NDIM.items():
+        v = jnp.asarray(getattr(params, name), dtype)
+        leaves[name] = v if v.ndim > ndim else jnp.broadcast_to(v, (batch,) + v.shape)
+    params = params.replace(**leaves)
+    if warm is None:
+        warm = jax.vmap(initial_solution)(problems)
+
+    def one(problem, p, w):
+        return solve(problem, p, w, settings=settings, axis_name=BATCH_AXIS, **overrides)
+
+    return jax.vmap(one, axis_name=BATCH_AXIS)(problems, params, warm)
