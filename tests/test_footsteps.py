@@ -65,7 +65,7 @@ def test_prediction_integrates_eqs_24_25():
 def test_prediction_limit_and_gradient_at_zero_yaw_rate():
     v, t = jnp.array([0.8, -0.4]), 0.3
     np.testing.assert_allclose(F.prediction_term(v, 1e-9, t), v * t, atol=1e-9)  # eqs. 28-29
-    jac = jax.jacobian(F.prediction_term, argnums=(0, 1, 2))(v, 0.0, t)
+    jac = jax.jit(jax.jacobian(F.prediction_term, argnums=(0, 1, 2)))(v, 0.0, t)
     for j in jac:
         assert np.all(np.isfinite(j))
     # d/dw of eqs. 26-27 at w = 0: (-vy t^2 / 2, vx t^2 / 2).
@@ -80,7 +80,7 @@ def test_clip_deviation():
     d = jnp.array([[0.3, 0.4], [0.03, 0.04], [0.0, 0.0]])
     out = F.clip_deviation(d, 0.1)
     np.testing.assert_allclose(out, [[0.06, 0.08], [0.03, 0.04], [0.0, 0.0]], atol=1e-15)
-    g = jax.jacobian(lambda x: F.clip_deviation(x, 0.1))(d)
+    g = jax.jit(jax.jacobian(lambda x: F.clip_deviation(x, 0.1)))(d)
     assert np.all(np.isfinite(g))
 
 
