@@ -266,8 +266,21 @@ def test_float32_matches_float64(results, states):
     n = 16
     feet = params.FOOT_FRAMES
     assert FRAMES[: len(feet)] == feet
-    fn = jax.jit(jax.vmap(lambda q, v, a: ours(model32, q, v, a, feet)))
-    out32 = fn(*(np.asarray(x[:n], np.float32) for x in states))
+    lwa = "local_world_aligned"
+
+    def controller_quantities(q, v, a):
+        return {
+            "frame_p": rbd.frame_placement(model32, q, feet)[1],
+            f"jacobian_{lwa}": rbd.frame_jacobian(model32, q, feet, lwa),
+            f"classical_jdot_v_{lwa}": rbd.frame_classical_jdot_v(model32, q, v, feet, lwa),
+            "com": rbd.center_of_mass(model32, q),
+            "com_jacobian": rbd.com_jacobian(model32, q),
+            "crba": rbd.crba(model32, q),
+            "rnea": rbd.rnea(model32, q, v, a),
+            "centroidal_inertia": rbd.centroidal_inertia(model32, q),
+        }
+
+    out32 = jax.jit(jax.vmap(controller_quantities))(*(np.asarray(x[:n], np.float32) for x in states))
     mine, _ = results
     for key, x in out32.items():
         assert x.dtype == jnp.float32, key
