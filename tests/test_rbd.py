@@ -175,11 +175,7 @@ def test_center_of_mass_and_centroidal_inertia(results, key):
 
 @pytest.mark.parametrize("key", ["crba", "rnea", "nle"])
 def test_dynamics(results, key):
-    # Torques reach ~1e2 N m at random speeds; compare relative to their scale.
-    mine, theirs = results
-    scale = max(1.0, np.abs(theirs[key]).max())
-    err = np.abs(mine[key] - theirs[key]).max() / scale
-    assert err < TOL, f"{key}: max relative error {err:.3e}"
+    assert_close(*results, key)
 
 
 def test_crba_rnea_consistency(results, states):

@@ -154,9 +154,7 @@ def test_mass_matrix(results):
 
 def test_bias_forces(results):
     mine, mj, T_inv = results
-    bias = np.einsum("bji,bj->bi", T_inv, mine["bias"])
-    scale = np.abs(bias).max()
-    np.testing.assert_allclose(mj["bias"] / scale, bias / scale, atol=TOL)
+    np.testing.assert_allclose(mj["bias"], np.einsum("bji,bj->bi", T_inv, mine["bias"]), atol=TOL)
 
 
 def test_center_of_mass_and_inertia(results):
