@@ -66,8 +66,8 @@ def crba(model: Model, q):
 
     ``M[a, b] = S_a^T Ic_body(b) S_b`` where dof ``a`` supports dof ``b``
     (the CRBA's ``F = Ic S``, ``M = S^T F`` on the support pattern), mirrored
-    to an exactly symmetric matrix; equal to
-    Pinocchio's ``crba`` with both triangles filled.
+    to an exactly symmetric matrix; equal to Pinocchio's ``crba`` with both
+    triangles filled.
     """
     q = check_vector(model, q, "nq", "q")
     _, S, F, _ = _column_momenta(model, q)
