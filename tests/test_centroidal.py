@@ -286,3 +286,222 @@ def test_shift_solution_moves_one_step():
     np.testing.assert_array_equal(xs[-1], np.asarray(x).reshape(N, 12)[-1])
     np.testing.assert_array_equal(ys[:-1], np.asarray(y).reshape(N, 20)[1:])
     np.testing.assert_array_equal(ys[-1], np.asarray(y).reshape(N, 20)[-1])
+
+
+# ---- the solve path: one compiled batch of eight problems ---------------------------------------
+
+EPS = 1e-9
+BATCH = 8
+
+
+@jax.jit
+def solve8(problems, mu, f_max, warm):
+    params = MPCParams(mu=mu, f_max=f_max)
+    return C.solve_batch(problems, params, warm, eps_abs=EPS, eps_rel=EPS, max_iter=4000)
+
+
+def _stack(problems):
+    return jax.tree_util.tree_map(lambda *a: jnp.stack(a), *problems)
+
+
+def standing_problem(robot, contacts, x0=None):
+    h = robot["height"]
+    if x0 is None:
+        x0 = np.zeros(12)
+        x0[2] = h
+    x_ref = np.zeros((N, 12))
+    x_ref[:, 2] = h
+    return C.make_problem(
+        x0, x_ref, np.tile(robot["feet"], (N, 1, 1)), np.tile(contacts, (N, 1)), robot["mass"], robot["inertia"], DT
+    )
+
+
+@pytest.fixture(scope="module")
+def batch(robot):
+    """Eight problems solved in one batch; members:
+
+    0 four feet, motionless; 1 trot phase FL+HR for the whole horizon, base on
+    the diagonal; 2-4 walking trots turning at random yaw rates (mu 0.9, 0.5,
+    0.7) in a yawed local frame; 5 four feet with f_max below m g / 4; 6 a
+    negative f_max; 7 a NaN in the measured state.
+    """
+    rng = np.random.default_rng(7)
+    weight = robot["mass"] * C.GRAVITY
+    x_nan = np.zeros(12)
+    x_nan[2] = robot["height"]
+    x_nan[6] = np.nan
+    walking = [
+        walking_problem(robot, N, rng, wz=w).replace(rotation=jnp.asarray(np_rz(rng.uniform(-np.pi, np.pi))))
+        for w in rng.uniform(-0.5, 0.5, 3)
+    ]
+    problems = [
+        standing_problem(robot, [1, 1, 1, 1]),
+        standing_problem(robot, [1, 0, 0, 1]),
+        *walking,
+        standing_problem(robot, [1, 1, 1, 1]),
+        standing_problem(robot, [1, 1, 1, 1]),
+        standing_problem(robot, [1, 1, 1, 1], x0=x_nan),
+    ]
+    mu = np.array([0.9, 0.9, 0.9, 0.5, 0.7, 0.9, 0.9, 0.9])
+    f_max = np.array([25.0, 25.0, 25.0, 25.0, 25.0, 0.9 * weight / 4, -1.0, 25.0])
+    problems = _stack(problems)
+    warm = jax.vmap(C.initial_solution)(problems)
+    result = solve8(problems, jnp.asarray(mu), jnp.asarray(f_max), warm)
+    return dict(problems=problems, mu=mu, f_max=f_max, warm=warm, result=result, weight=weight)
+
+
+def test_four_stance_motionless_carries_a_quarter_of_the_weight_each(batch):
+    r = batch["result"]
+    assert int(r.status[0]) == C.STATUS_SOLVED
+    f0 = np.asarray(r.f0_local[0])
+    np.testing.assert_allclose(f0[:, 2], batch["weight"] / 4, atol=1e-3)
+    np.testing.assert_allclose(f0[:, :2], 0.0, atol=1e-6)
+
+
+def test_trot_phase_keeps_the_height(batch, robot):
+    r = batch["result"]
+    assert int(r.status[1]) == C.STATUS_SOLVED
+    z = np.asarray(r.trajectory[1, :, 2])
+    assert np.max(np.abs(z - robot["height"])) < 1e-3
+    np.testing.assert_allclose(np.asarray(r.f0_local[1])[[0, 3], 2].sum(), batch["weight"], rtol=1e-3)
+
+
+def test_swing_feet_get_exactly_zero_force(batch):
+    forces = np.asarray(batch["result"].forces)
+    swing = np.asarray(batch["problems"].contacts) == 0
+    assert swing.any()
+    assert np.all(forces[swing] == 0.0)
+
+
+def test_forces_within_friction_pyramid_and_bounds(batch):
+    """Every member, fallbacks included: |fx|, |fy| <= mu fz, 0 <= fz <= f_max."""
+    forces = np.asarray(batch["result"].forces)
+    assert np.all(np.isfinite(forces))
+    mu = batch["mu"][:, None, None]
+    f_max = np.maximum(batch["f_max"], 0.0)[:, None, None]
+    tol = 1e-6
+    fz = forces[..., 2]
+    assert np.all(fz >= -tol) and np.all(fz <= f_max + tol)
+    assert np.all(np.abs(forces[..., 0]) <= mu * fz + tol)
+    assert np.all(np.abs(forces[..., 1]) <= mu * fz + tol)
+
+
+def test_solutions_match_osqp_on_the_seed_matrices(batch):
+    """Members 0-5 against OSQP on the seed's M, N, L, K, P, Q (float64)."""
+    r = batch["result"]
+    for i in range(6):
+        prob = jax.tree_util.tree_map(lambda a: a[i], batch["problems"])
+        params = MPCParams(mu=batch["mu"][i], f_max=batch["f_max"][i])
+        x = osqp_solve(*C.seed_qp_stacked(seed_qp(prob, params)))
+        f_ref = x[12 * N :]
+        f = np.asarray(r.forces[i]).reshape(-1)
+        assert np.linalg.norm(f - f_ref) <= 1e-4 * np.linalg.norm(f_ref), i
+        states = x[: 12 * N].reshape(N, 12) + np.asarray(prob.x_ref)
+        np.testing.assert_allclose(np.asarray(r.trajectory[i]), states, atol=1e-5)
+        np.testing.assert_allclose(np.asarray(r.x1[i]), states[0], atol=1e-5)
+
+
+def test_world_forces_are_the_local_forces_turned(batch):
+    r = batch["result"]
+    rot = np.asarray(batch["problems"].rotation)
+    np.testing.assert_allclose(np.asarray(r.f0_world), np.einsum("bij,bfj->bfi", rot, np.asarray(r.f0_local)))
+    assert not np.allclose(rot[2], np.eye(3))
+
+
+def test_impossible_requests_are_flagged_and_forces_stay_finite(batch):
+    r = batch["result"]
+    status = np.asarray(r.status)
+    assert status[5] == C.STATUS_UNSUPPORTED and not bool(r.fallback[5])
+    np.testing.assert_allclose(np.asarray(r.f0_local[5])[:, 2], batch["f_max"][5], rtol=1e-4)
+    assert status[6] == C.STATUS_INVALID and bool(r.fallback[6])
+    assert status[7] == C.STATUS_SOLVER_FAILED and bool(r.fallback[7])
+    assert int(r.qp_status[7]) == C.qp.NON_FINITE
+    np.testing.assert_array_equal(np.asarray(r.forces[7]), np.asarray(batch["warm"].x[7]).reshape(N, 4, 3))
+    assert np.all(np.isfinite(np.asarray(r.forces))) and np.all(np.isfinite(np.asarray(r.solution.y)))
+    assert np.all(status[:5] == C.STATUS_SOLVED) and not np.any(np.asarray(r.fallback[:6]))
+
+
+def test_batch_members_do_not_depend_on_each_other(batch):
+    perm = np.array([3, 7, 0, 5, 1, 6, 2, 4])
+    take = lambda tree: jax.tree_util.tree_map(lambda a: a[perm], tree)
+    r = batch["result"]
+    again = solve8(take(batch["problems"]), jnp.asarray(batch["mu"][perm]), jnp.asarray(batch["f_max"][perm]), take(batch["warm"]))
+    np.testing.assert_allclose(np.asarray(again.forces), np.asarray(r.forces)[perm], rtol=1e-10, atol=1e-12)
+    np.testing.assert_array_equal(np.asarray(again.status), np.asarray(r.status)[perm])
+
+
+def test_warm_start_from_the_solution_converges_at_once(batch):
+    r = batch["result"]
+    again = solve8(batch["problems"], jnp.asarray(batch["mu"]), jnp.asarray(batch["f_max"]), r.solution)
+    solved = np.asarray(r.status) == C.STATUS_SOLVED
+    assert np.all(np.asarray(again.iterations)[solved] < np.asarray(r.iterations)[solved])
+    np.testing.assert_allclose(np.asarray(again.forces)[solved], np.asarray(r.forces)[solved], atol=1e-5)
+
+
+def test_sample_problems_are_walking_trots_the_solver_handles(robot):
+    from jaxmpc.params import default_params
+
+    params = default_params(jnp.float64)
+    problems = C.sample_problems(jax.random.PRNGKey(0), BATCH, params)
+    assert problems.x_ref.shape == (BATCH, N, 12) and problems.footholds.shape == (BATCH, N, 4, 3)
+    n_stance = np.asarray(problems.contacts).sum(-1)
+    assert set(np.unique(n_stance)) == {2.0, 4.0}
+    assert len({tuple(c) for c in np.asarray(problems.contacts)[:, 0]}) > 1
+    yaw_rates = np.asarray(problems.x_ref[:, 0, 11])
+    assert np.all(np.abs(yaw_rates) <= 0.5) and np.ptp(yaw_rates) > 0.1
+    np.testing.assert_allclose(np.asarray(problems.x_ref[:, :, 6:8]).__abs__().max(), 0.5, rtol=1e-6)
+    mu = jnp.full(BATCH, 0.9)
+    f_max = jnp.full(BATCH, 25.0)
+    r = solve8(problems, mu, f_max, jax.vmap(C.initial_solution)(problems))
+    assert np.all(np.asarray(r.status) == C.STATUS_SOLVED)
+    assert np.max(np.abs(np.asarray(r.trajectory[..., 2]) - float(params.robot.height))) < 0.02
+
+
+def test_gradient_through_solve_matches_finite_differences(batch):
+    """d(w . f_0)/d(x0, mass) through the solver against central differences of
+    the batched solve (walking member 2)."""
+    prob = jax.tree_util.tree_map(lambda a: a[2], batch["problems"])
+    warm = jax.tree_util.tree_map(lambda a: a[2], batch["warm"])
+    weights = jnp.asarray(np.random.default_rng(8).normal(size=(4, 3)))
+    params = MPCParams(mu=batch["mu"][2], f_max=batch["f_max"][2])
+
+    def scalar(x0, mass):
+        r = C.solve(prob.replace(x0=x0, mass=mass), params, warm, eps_abs=EPS, eps_rel=EPS)
+        return jnp.sum(weights * r.f0_local)
+
+    g_x0, g_mass = jax.jit(jax.grad(scalar, argnums=(0, 1)))(prob.x0, prob.mass)
+    assert np.all(np.isfinite(np.asarray(g_x0))) and np.isfinite(float(g_mass))
+    h = 1e-5
+    members = []
+    for sign in (1.0, -1.0):
+        for i in (2, 6, 9):
+            members.append(prob.replace(x0=prob.x0.at[i].add(sign * h)))
+        members.append(prob.replace(mass=prob.mass + sign * h))
+    r = solve8(_stack(members), jnp.full(BATCH, params.mu), jnp.full(BATCH, params.f_max), _stack([warm] * BATCH))
+    values = np.asarray(jnp.sum(weights * r.f0_local, axis=(1, 2)))
+    fd = (values[:4] - values[4:]) / (2 * h)
+    analytic = np.array([g_x0[2], g_x0[6], g_x0[9], g_mass])
+    np.testing.assert_allclose(analytic, fd, rtol=1e-3, atol=1e-3 * np.abs(fd).max())
+
+
+@jax.jit
+def solve8_f32(problems, mu, f_max):
+    return C.solve_batch(problems, MPCParams(mu=mu, f_max=f_max), eps_abs=1e-4, eps_rel=1e-4)
+
+
+def test_float32_batch_agrees_with_float64(batch):
+    cast = lambda tree: jax.tree_util.tree_map(lambda a: a.astype(jnp.float32), tree)
+    problems = cast(batch["problems"])
+    r = solve8_f32(problems, jnp.asarray(batch["mu"], jnp.float32), jnp.asarray(batch["f_max"], jnp.float32))
+    assert r.forces.dtype == jnp.float32 and r.trajectory.dtype == jnp.float32
+    assert np.all(np.isfinite(np.asarray(r.forces)))
+    np.testing.assert_array_equal(np.asarray(r.status), np.asarray(batch["result"].status))
+    ref = batch["result"]
+    np.testing.assert_allclose(np.asarray(r.f0_local[:6], np.float64), np.asarray(ref.f0_local[:6]), atol=2e-2)
+    for i in range(6):
+        prob = jax.tree_util.tree_map(lambda a: a[i], batch["problems"])
+        cond = condensed_qp(prob, MPCParams(mu=batch["mu"][i], f_max=batch["f_max"][i]))
+        H, q, c = np.asarray(cond.H), np.asarray(cond.q), float(cond.constant)
+        cost = lambda f: 0.5 * f @ H @ f + q @ f + c
+        optimum = cost(np.asarray(ref.forces[i]).reshape(-1))
+        assert abs(cost(np.asarray(r.forces[i], np.float64).reshape(-1)) - optimum) <= 5e-3 * optimum, i
