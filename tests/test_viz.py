@@ -1,0 +1,396 @@
+"""Rerun visualisation: a short MJX rollout logged to a .rrd and read back with rerun's reader.
+
+References: the recording is read with rerun's own reader
+(``rerun.chunk.RrdReader``: chunks as Arrow record batches); link and visual
+poses are checked against Pinocchio's forward kinematics and its URDF visual
+model; the measured velocity against MuJoCo's world-frame base velocity.
+The MPC keys of the trace (command, contact, forces, footsteps, swing
+targets, MPC prediction, QP iterations and status) are TEST DATA made up
+here to exercise their logging paths: the closed loop does not exist yet.
+"""
+
+import os
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pinocchio as pin
+import pytest
+from mujoco import mjx
+from rerun.chunk import RrdReader
+
+from jaxmpc import assets, rbd, viz
+from jaxmpc.params import FOOT_FRAMES, STANDING_JOINTS, JointPDParams
+from sims import rollout as ro
+from sims import solo12
+
+N_STEPS = 200
+DECIMATE = 4
+HORIZON = 4
+FRAME = 17
+"""Recorded frame whose values are compared one by one."""
+
+
+@pytest.fixture(scope="module")
+def rollout():
+    """Two robots under the standing joint PD (robot 1 dropped from 2 cm higher, turning), decimated."""
+    model = solo12.build_model()
+    mjx_model = ro.put_model(model)
+    qpos0 = model.key_qpos[0].copy()
+    qpos1 = qpos0.copy()
+    qpos1[2] += 0.02
+    qvel1 = np.zeros(model.nv)
+    qvel1[0], qvel1[5] = 0.2, 0.5
+    # The initial states come from CPU MuJoCo: ro.initial_data (MJX's forward) costs 18 s of
+    # compilation here (45 s run eagerly), more than the rollout's. put_data's integer leaves
+    # are int64 under x64, MJX's own int32: the dtypes of make_data's are kept.
+    template = mjx.make_data(mjx_model)
+    initial = []
+    for qpos, qvel in ((qpos0, np.zeros(model.nv)), (qpos1, qvel1)):
+        d = mujoco.MjData(model)
+        d.qpos[:], d.qvel[:] = qpos, qvel
+        mujoco.mj_forward(model, d)
+        initial.append(jax.tree_util.tree_map(lambda t, x: np.asarray(x, t.dtype), template, mjx.put_data(model, d)))
+    data = jax.tree_util.tree_map(lambda a, b: jnp.stack([a, b]), *initial)
+    pd = JointPDParams()
+    params = dict(
+        kp=jnp.asarray(pd.kp),
+        kd=jnp.asarray(pd.kd),
+        q_ref=jnp.asarray(STANDING_JOINTS),
+        torque_limit=jnp.asarray(solo12.TORQUE_LIMIT),
+    )
+    sites = np.array([model.site(name).id for name in FOOT_FRAMES])
+
+    def record(d, info):
+        return dict(qpos=d.qpos, qvel=d.qvel, tau=info["tau"], feet=d.site_xpos[sites])
+
+    run = jax.jit(lambda p, s, d: ro.rollout(mjx_model, ro.joint_pd, p, s, d, N_STEPS, record))
+    _, _, rec = run(params, jnp.zeros(2), data)
+    rec = jax.tree_util.tree_map(lambda x: np.asarray(x)[:, DECIMATE - 1 :: DECIMATE], rec)
+    q, v = rbd.from_mujoco(rec["qpos"], rec["qvel"])
+    t = (np.arange(N_STEPS)[DECIMATE - 1 :: DECIMATE] + 1) * model.opt.timestep
+    return dict(t=t, q=np.asarray(q), v=np.asarray(v), tau=rec["tau"], feet=rec["feet"]), rec
+
+
+def synthetic_mpc_keys(trace):
+    """TEST DATA standing in for the closed loop's MPC keys (trot-like contact switching every 10 frames)."""
+    n, T = trace["q"].shape[:2]
+    rng = np.random.default_rng(0)
+    phase = (np.arange(T) // 10) % 3
+    pattern = np.array([[1, 1, 1, 1], [1, 0, 0, 1], [0, 1, 1, 0]], float)
+    contact = np.broadcast_to(pattern[phase], (n, T, 4)).copy()
+    base = trace["q"][..., None, :3]
+    return dict(
+        command=np.broadcast_to([0.3, 0.0, 0.1], (n, T, 3)).copy(),
+        contact=contact,
+        forces=contact[..., None] * np.array([0.5, -0.2, 6.0]),
+        footsteps=trace["feet"] + np.array([0.05, 0.0, 0.0]),
+        swing_target=trace["feet"] + np.array([0.0, 0.0, 0.03]),
+        mpc_prediction=base + np.arange(HORIZON)[:, None] * np.array([0.006, 0.0, 0.0]),
+        qp_iterations=rng.integers(5, 60, (n, T)).astype(float),
+        qp_status=rng.integers(0, 3, (n, T)),
+    )
+
+
+def read_recording(path):
+    """Entity -> {"static": {component: value}, "times": (rows,) [s], component: [per-row values]}."""
+    store = RrdReader(path).stream().collect()
+    out = {}
+    for chunk in store.stream().to_chunks():
+        batch = chunk.to_record_batch().to_pydict()
+        entry = out.setdefault(chunk.entity_path, {"static": {}, "times": [], "rows": []})
+        comps = {k: v for k, v in batch.items() if ":" in k}
+        if chunk.is_static:
+            entry["static"].update({k: v[-1] for k, v in comps.items()})
+            continue
+        times = [td.total_seconds() for td in batch[viz.TIMELINE]]
+        entry["times"] += times
+        entry["rows"] += [{k: v[r] for k, v in comps.items()} for r in range(len(times))]
+    for entry in out.values():
+        order = np.argsort(entry["times"], kind="stable")
+        entry["times"] = np.asarray(entry["times"])[order]
+        rows = [entry["rows"][r] for r in order]
+        entry.update({k: [row.get(k) for row in rows] for k in {k for row in rows for k in row}})
+        del entry["rows"]
+    return out
+
+
+def rerun_matrix(flat):
+    """rerun stores ``Mat3x3`` column-major."""
+    return np.asarray(flat, float).reshape(3, 3).T
+
+
+@pytest.fixture(scope="module")
+def full(rollout, tmp_path_factory):
+    trace, rec = rollout
+    trace = dict(trace, **synthetic_mpc_keys(trace))
+    path = str(tmp_path_factory.mktemp("viz") / "out.rrd")
+    assert viz.log_rollout(trace, path) == path
+    return trace, rec, read_recording(path)
+
+
+@pytest.fixture(scope="module")
+def pinocchio_solo():
+    path = assets.solo12_urdf_path()
+    model = pin.buildModelFromUrdf(path, pin.JointModelFreeFlyer())
+    share = os.path.dirname(assets.example_robot_data_dir())
+    geom = pin.buildGeomFromUrdf(model, path, pin.GeometryType.VISUAL, package_dirs=[share])
+    return model, geom
+
+
+PER_FRAME = ("feet", "footsteps", "swing/target", "forces", "mpc_prediction")
+STATIC_3D = ("base_trajectory", "touchdowns", "swing/commanded", "swing/actual")
+SERIES = ("velocity/{}/commanded", "velocity/{}/measured", "base_height/{}", "torques/{}", "qp_iterations/{}", "qp_status/{}")
+
+
+def expected_entities(links, robots, per_frame=PER_FRAME, static=STATIC_3D, series=SERIES):
+    out = {"/world"}
+    for i in robots:
+        base = f"/world/robot_{i}"
+        out |= {base} | {f"{base}/{e}" for e in per_frame + static}
+        out |= {f"{base}/links/{link}" for link in links} | {f"{base}/links/{link}/visual_0" for link in links}
+        out |= {"/plots/" + s.format(f"robot_{i}") for s in series}
+    return out
+
+
+def test_recording_has_the_entities_and_frames_of_the_rollout(full, pinocchio_solo):
+    trace, _, got = full
+    links = [f.name for f in pinocchio_solo[0].frames if f.type == pin.FrameType.BODY]
+    assert set(got) - {"/__properties"} == expected_entities(links, range(2))
+    T = len(trace["t"])
+    timed = [e for e, entry in got.items() if len(entry["times"])]
+    assert len(timed) == 2 * (len(links) + len(PER_FRAME) + len(SERIES))
+    for e in timed:
+        np.testing.assert_allclose(got[e]["times"], trace["t"], atol=1e-9, err_msg=e)
+        assert len(got[e]["times"]) == T
+
+
+def test_time_series_values_match_the_rollout(full):
+    trace, rec, got = full
+    i, k = 1, FRAME
+    plot = lambda name: np.asarray(got[f"/plots/{name}"]["Scalars:scalars"][k])
+    np.testing.assert_allclose(plot(f"base_height/robot_{i}"), [trace["q"][i, k, 2]])
+    np.testing.assert_allclose(plot(f"torques/robot_{i}"), trace["tau"][i, k])
+    np.testing.assert_allclose(plot(f"velocity/robot_{i}/commanded"), trace["command"][i, k])
+    np.testing.assert_allclose(plot(f"qp_iterations/robot_{i}"), [trace["qp_iterations"][i, k]])
+    np.testing.assert_allclose(plot(f"qp_status/robot_{i}"), [trace["qp_status"][i, k]])
+    # MuJoCo's qvel: the base's linear velocity in world axes, its angular velocity in base axes.
+    qpos, qvel = rec["qpos"][i, k], rec["qvel"][i, k]
+    R = np.zeros(9)
+    mujoco.mju_quat2Mat(R, qpos[3:7])
+    R = R.reshape(3, 3)
+    yaw = np.arctan2(R[1, 0], R[0, 0])
+    c, s = np.cos(yaw), np.sin(yaw)
+    v_local = np.array([[c, s, 0], [-s, c, 0], [0, 0, 1]]) @ qvel[:3]
+    wz = (R @ qvel[3:6])[2]
+    assert abs(wz) > 1e-3 and abs(v_local[0]) > 1e-3
+    np.testing.assert_allclose(plot(f"velocity/robot_{i}/measured"), [v_local[0], v_local[1], wz], atol=1e-9)
+    names = got[f"/plots/torques/robot_{i}"]["static"]["SeriesLines:names"]
+    assert names == list(rbd.build_model().joint_names[1:])
+
+
+def test_3d_streams_match_the_rollout(full):
+    trace, _, got = full
+    i, k = 1, FRAME
+    base = f"/world/robot_{i}"
+    contact = trace["contact"][i, k] > 0.5
+    assert 0 < contact.sum() < 4
+    f32 = dict(rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(got[f"{base}/feet"]["Points3D:positions"][k], trace["feet"][i, k], **f32)
+    np.testing.assert_allclose(got[f"{base}/footsteps"]["Points3D:positions"][k], trace["footsteps"][i, k], **f32)
+    target = got[f"{base}/swing/target"]["Points3D:positions"][k]
+    np.testing.assert_allclose(target, trace["swing_target"][i, k][~contact], **f32)
+    forces = got[f"{base}/forces"]
+    np.testing.assert_allclose(forces["Arrows3D:origins"][k], trace["feet"][i, k][contact], **f32)
+    np.testing.assert_allclose(forces["Arrows3D:vectors"][k], 0.01 * trace["forces"][i, k][contact], **f32)
+    (strip,) = got[f"{base}/mpc_prediction"]["LineStrips3D:strips"][k]
+    np.testing.assert_allclose(strip, trace["mpc_prediction"][i, k], **f32)
+    (path,) = got[f"{base}/base_trajectory"]["static"]["LineStrips3D:strips"]
+    np.testing.assert_allclose(path, trace["q"][i, :, :3], **f32)
+    # Touch-downs: every swing -> stance switch, at the foot's position of that frame.
+    c = trace["contact"][i] > 0.5
+    frame, foot = np.nonzero(c[1:] & ~c[:-1])
+    expected = trace["feet"][i][frame + 1, foot]
+    np.testing.assert_allclose(got[f"{base}/touchdowns"]["static"]["Points3D:positions"], expected, **f32)
+    n_swings = sum(len(np.flatnonzero(np.diff(np.r_[0, ~c[:, f], 0].astype(int)) == 1)) for f in range(4))
+    assert len(got[f"{base}/swing/commanded"]["static"]["LineStrips3D:strips"]) == n_swings > 0
+    np.testing.assert_allclose(got[f"/world/robot_{i}"]["static"]["Transform3D:translation"], [[0.0, 0.6, 0.0]], **f32)
+
+
+def test_every_link_has_its_mesh_posed_as_pinocchio_poses_it(full, pinocchio_solo):
+    trace, _, got = full
+    model, geom = pinocchio_solo
+    data = model.createData()
+    i, k = 1, FRAME
+    pin.forwardKinematics(model, data, trace["q"][i, k])
+    pin.updateFramePlacements(model, data)
+    links = {f.name for f in model.frames if f.type == pin.FrameType.BODY}
+    assert {g.name.rsplit("_", 1)[0] for g in geom.geometryObjects} == links
+    for g in geom.geometryObjects:
+        link = model.frames[g.parentFrame].name
+        entity = f"/world/robot_{i}/links/{link}"
+        static = got[f"{entity}/visual_0"]["static"]
+        with open(g.meshPath, "rb") as f:
+            assert bytes(static["Asset3D:blob"][0]) == f.read(), link
+        assert static["Asset3D:media_type"] == ["model/stl"]
+        pose = got[entity]
+        R_link = rerun_matrix(pose["Transform3D:mat3x3"][k][0])
+        p_link = np.asarray(pose["Transform3D:translation"][k][0])
+        np.testing.assert_allclose(R_link, data.oMf[model.getFrameId(link)].rotation, atol=1e-6)
+        np.testing.assert_allclose(p_link, data.oMf[model.getFrameId(link)].translation, atol=1e-6)
+        R_vis = rerun_matrix(static["Transform3D:mat3x3"][0])
+        p_vis = np.asarray(static["Transform3D:translation"][0])
+        world = data.oMi[g.parentJoint] * g.placement
+        np.testing.assert_allclose(R_link @ R_vis, world.rotation, atol=1e-6)
+        np.testing.assert_allclose(R_link @ p_vis + p_link, world.translation, atol=1e-6)
+        np.testing.assert_allclose(static["Transform3D:scale"][0], g.meshScale)
+        rgba = np.round(np.asarray(g.meshColor) * 255)
+        assert static["Asset3D:albedo_factor"][0] == int(sum(int(c) << s for c, s in zip(rgba, (24, 16, 8, 0)))), link
+
+
+def test_standing_trace_logs_only_what_it_has_for_the_chosen_robots(rollout, pinocchio_solo, tmp_path):
+    trace, _ = rollout
+    path = str(tmp_path / "sub" / "standing.rrd")
+    viz.log_rollout(trace, path, robots=[1])
+    got = read_recording(path)
+    links = [f.name for f in pinocchio_solo[0].frames if f.type == pin.FrameType.BODY]
+    series = ("velocity/{}/measured", "base_height/{}", "torques/{}")
+    assert set(got) - {"/__properties"} == expected_entities(links, [1], ("feet",), ("base_trajectory",), series)
+    np.testing.assert_allclose(got["/world/robot_1"]["static"]["Transform3D:translation"], [[0.0, 0.0, 0.0]])
+
+
+def test_link_placements_match_pinocchio(pinocchio_solo):
+    model, _ = pinocchio_solo
+    data = model.createData()
+    q = np.stack([pin.randomConfiguration(model, -np.ones(19), np.ones(19)) for _ in range(6)]).reshape(2, 3, 19)
+    names = tuple(f.name for f in model.frames if f.type == pin.FrameType.BODY)
+    R, p = viz.link_placements(q, names)
+    assert R.shape == (2, 3, len(names), 3, 3) and p.shape == (2, 3, len(names), 3)
+    for a, b in np.ndindex(2, 3):
+        pin.framesForwardKinematics(model, data, q[a, b])
+        for j, name in enumerate(names):
+            oMf = data.oMf[model.getFrameId(name)]
+            np.testing.assert_allclose(R[a, b, j], oMf.rotation, atol=1e-12)
+            np.testing.assert_allclose(p[a, b, j], oMf.translation, atol=1e-12)
+    with pytest.raises(ValueError, match="unknown frame"):
+        viz.link_placements(q, ("no_such_link",))
+    with pytest.raises(ValueError, match="last axis"):
+        viz.link_placements(q[..., :18], names)
+
+
+def test_link_visuals_match_pinocchio_visual_model(pinocchio_solo):
+    model, geom = pinocchio_solo
+    visuals = viz.link_visuals()
+    assert len(visuals) == len(geom.geometryObjects)
+    for vis, g in zip(visuals, geom.geometryObjects):
+        frame = model.frames[g.parentFrame]
+        assert vis.link == frame.name and os.path.samefile(vis.mesh, g.meshPath)
+        # Pinocchio places the visual in its joint's frame: joint -> link frame -> visual.
+        link_to_visual = frame.placement.inverse() * g.placement
+        np.testing.assert_allclose(vis.rotation, link_to_visual.rotation, atol=1e-12)
+        np.testing.assert_allclose(vis.translation, link_to_visual.translation, atol=1e-12)
+        np.testing.assert_allclose(vis.scale, g.meshScale)
+        np.testing.assert_allclose(vis.color, g.meshColor, atol=1e-7)
+    with pytest.raises(ValueError, match="does not exist"):
+        viz.link_visuals("/nonexistent/robot.urdf")
+
+
+def test_link_visuals_refuse_non_mesh_geometry(tmp_path):
+    urdf = tmp_path / "box.urdf"
+    urdf.write_text(
+        '<robot name="r"><link name="a"><visual><geometry><box size="1 1 1"/></geometry></visual></link></robot>'
+    )
+    with pytest.raises(ValueError, match="not a mesh"):
+        viz.link_visuals(urdf)
+
+
+def test_measured_velocity_is_the_base_velocity_in_the_yawed_frame():
+    yaw, pitch = 0.7, 0.2
+    q = np.zeros(19)
+    # Quaternion (x, y, z, w) of Rz(yaw) Ry(pitch).
+    cz, sz, cy, sy = np.cos(yaw / 2), np.sin(yaw / 2), np.cos(pitch / 2), np.sin(pitch / 2)
+    q[3:7] = [-sz * sy, cz * sy, sz * cy, cz * cy]
+    v = np.zeros(18)
+    v[:3] = [1.0, 0.0, 0.0]
+    v[3:6] = [0.0, 0.0, 1.0]
+    vx, vy, wz = viz.measured_velocity(q, v)
+    # A body-x velocity pitched by 0.2 rad keeps cos(pitch) of it in the horizontal heading direction.
+    np.testing.assert_allclose([vx, vy, wz], [np.cos(pitch), 0.0, np.cos(pitch)], atol=1e-12)
+    with pytest.raises(ValueError):
+        viz.measured_velocity(q, v[None])
+
+
+def test_touchdowns_and_swing_phases_of_a_contact_sequence():
+    contact = np.array([[0, 1, 1, 1], [0, 0, 1, 1], [1, 0, 1, 0], [1, 1, 1, 0], [1, 1, 0, 0]])
+    feet = np.arange(5 * 4 * 3, dtype=float).reshape(5, 4, 3)
+    frame, foot, pos = viz.touchdowns(contact, feet)
+    np.testing.assert_array_equal(frame, [2, 3])
+    np.testing.assert_array_equal(foot, [0, 1])
+    np.testing.assert_array_equal(pos, feet[[2, 3], [0, 1]])
+    assert viz.swing_phases(contact) == [(0, 0, 2), (1, 1, 3), (2, 4, 5), (3, 2, 5)]
+    with pytest.raises(ValueError):
+        viz.touchdowns(contact, feet[:, :3])
+    with pytest.raises(ValueError):
+        viz.swing_phases(contact[:, :3])
+
+
+@pytest.mark.parametrize(
+    "change, message",
+    [
+        (dict(path=None), "nowhere to log"),
+        (dict(path="out.txt"), ".rrd"),
+        (dict(robots=[2]), "robots"),
+        (dict(robots=[0, 0]), "robots"),
+        (dict(spacing=-1.0), "spacing"),
+        (dict(force_scale=0.0), "force_scale"),
+        (dict(trace=dict(t=np.zeros(3))), "'q'"),
+        (dict(trace=dict(t=np.zeros(3), q=np.zeros((2, 4, 19)))), "frames"),
+        (dict(trace=dict(t=np.zeros(0), q=np.zeros((2, 0, 19)))), "at least one"),
+        (dict(trace=dict(t=np.zeros(3), q=np.zeros((2, 3, 19)), tau=np.zeros((2, 3, 8)))), "tau"),
+        (dict(trace=dict(t=np.zeros(3), q=np.zeros((2, 3, 19)), speed=np.zeros((2, 3)))), "unknown"),
+    ],
+)
+def test_log_rollout_refuses_bad_arguments(change, message, tmp_path):
+    q = np.zeros((2, 3, 19))
+    q[..., 6] = 1.0
+    kwargs = dict(trace=dict(t=np.arange(3) * 0.01, q=q), path=str(tmp_path / "x.rrd"))
+    kwargs.update(change)
+    with pytest.raises(ValueError, match=message):
+        viz.log_rollout(**kwargs)
+
+
+@pytest.fixture
+def no_display(monkeypatch):
+    for key in ("DISPLAY", "WAYLAND_DISPLAY", "WAYLAND_SOCKET"):
+        monkeypatch.delenv(key, raising=False)
+    monkeypatch.setattr(viz.sys, "platform", "linux")
+
+    def launched(*args, **kwargs):
+        raise AssertionError("no viewer may be launched without a display")
+
+    monkeypatch.setattr(viz.subprocess, "call", launched)
+    monkeypatch.setattr(viz.rr, "spawn", launched)
+
+
+def test_view_without_a_display_fails_clearly(no_display, tmp_path):
+    path = tmp_path / "r.rrd"
+    path.write_bytes(b"")
+    with pytest.raises(RuntimeError, match="no display"):
+        viz.view(path)
+    with pytest.raises(ValueError, match="does not exist"):
+        viz.view(tmp_path / "missing.rrd")
+
+
+def test_spawn_without_a_display_fails_before_writing(no_display, tmp_path):
+    q = np.zeros((1, 2, 19))
+    q[..., 6] = 1.0
+    path = tmp_path / "s.rrd"
+    with pytest.raises(RuntimeError, match="no display"):
+        viz.log_rollout(dict(t=np.array([0.0, 0.01]), q=q), str(path), spawn=True)
+    assert not path.exists()
+
+
+def test_the_viewer_binary_ships_with_rerun_sdk():
+    exe = viz.viewer_executable()
+    assert os.path.isfile(exe) and os.access(exe, os.X_OK)
