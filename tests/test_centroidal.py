@@ -266,6 +266,16 @@ def test_make_problem_rejects_bad_input(change, match):
         C.make_problem(**args)
 
 
+def test_skew_and_friction_pyramid():
+    rng = np.random.default_rng(9)
+    v, w = rng.normal(size=(2, 5, 3))
+    np.testing.assert_allclose(np.einsum("kij,kj->ki", np.asarray(C.skew(jnp.asarray(v))), w), np.cross(v, w))
+    G = np.asarray(C.friction_pyramid(0.6))
+    f = rng.normal(size=(200, 3))
+    inside = (np.abs(f[:, 0]) <= 0.6 * f[:, 2]) & (np.abs(f[:, 1]) <= 0.6 * f[:, 2])
+    np.testing.assert_array_equal(np.all(f @ G.T <= 0, axis=1), inside)
+
+
 def test_initial_solution_carries_the_weight(robot):
     rng = np.random.default_rng(5)
     prob = walking_problem(robot, N, rng)
@@ -295,9 +305,23 @@ BATCH = 8
 
 
 @jax.jit
-def solve8(problems, mu, f_max, warm):
-    params = MPCParams(mu=mu, f_max=f_max)
+def solve8(problems, params, warm):
     return C.solve_batch(problems, params, warm, eps_abs=EPS, eps_rel=EPS, max_iter=4000)
+
+
+def batched_params(mu, f_max, state_weights=None, force_weight=None):
+    weights = np.tile(np.asarray(MPCParams().state_weights), (BATCH, 1)) if state_weights is None else state_weights
+    force_weight = np.full(BATCH, MPCParams().force_weight) if force_weight is None else force_weight
+    return MPCParams(
+        state_weights=jnp.asarray(weights),
+        force_weight=jnp.asarray(force_weight, jnp.float64),
+        mu=jnp.asarray(mu, jnp.float64),
+        f_max=jnp.asarray(f_max, jnp.float64),
+    )
+
+
+def member(params, i):
+    return jax.tree_util.tree_map(lambda a: a[i], params)
 
 
 def _stack(problems):
@@ -322,7 +346,8 @@ def batch(robot):
 
     0 four feet, motionless; 1 trot phase FL+HR for the whole horizon, base on
     the diagonal; 2-4 walking trots turning at random yaw rates (mu 0.9, 0.5,
-    0.7) in a yawed local frame; 5 four feet with f_max below m g / 4; 6 a
+    0.7; member 4 with the later weights of the original, REFERENCE.md
+    section 2) in a yawed local frame; 5 four feet with f_max below m g / 4; 6 a
     negative f_max; 7 a NaN in the measured state.
     """
     rng = np.random.default_rng(7)
@@ -344,10 +369,15 @@ def batch(robot):
     ]
     mu = np.array([0.9, 0.9, 0.9, 0.5, 0.7, 0.9, 0.9, 0.9])
     f_max = np.array([25.0, 25.0, 25.0, 25.0, 25.0, 0.9 * weight / 4, -1.0, 25.0])
+    weights = np.tile(np.asarray(MPCParams().state_weights), (BATCH, 1))
+    weights[4] = [2, 2, 10, 0.25, 0.25, 10, 0.2, 0.2, 0.2, 0, 0, 0.3]
+    force_weight = np.full(BATCH, 1e-5)
+    force_weight[4] = 1e-4
+    params = batched_params(mu, f_max, weights, force_weight)
     problems = _stack(problems)
     warm = jax.vmap(C.initial_solution)(problems)
-    result = solve8(problems, jnp.asarray(mu), jnp.asarray(f_max), warm)
-    return dict(problems=problems, mu=mu, f_max=f_max, warm=warm, result=result, weight=weight)
+    result = solve8(problems, params, warm)
+    return dict(problems=problems, params=params, mu=mu, f_max=f_max, warm=warm, result=result, weight=weight)
 
 
 def test_four_stance_motionless_carries_a_quarter_of_the_weight_each(batch):
@@ -391,7 +421,7 @@ def test_solutions_match_osqp_on_the_seed_matrices(batch):
     r = batch["result"]
     for i in range(6):
         prob = jax.tree_util.tree_map(lambda a: a[i], batch["problems"])
-        params = MPCParams(mu=batch["mu"][i], f_max=batch["f_max"][i])
+        params = member(batch["params"], i)
         x = osqp_solve(*C.seed_qp_stacked(seed_qp(prob, params)))
         f_ref = x[12 * N :]
         f = np.asarray(r.forces[i]).reshape(-1)
@@ -425,14 +455,14 @@ def test_batch_members_do_not_depend_on_each_other(batch):
     perm = np.array([3, 7, 0, 5, 1, 6, 2, 4])
     take = lambda tree: jax.tree_util.tree_map(lambda a: a[perm], tree)
     r = batch["result"]
-    again = solve8(take(batch["problems"]), jnp.asarray(batch["mu"][perm]), jnp.asarray(batch["f_max"][perm]), take(batch["warm"]))
+    again = solve8(take(batch["problems"]), take(batch["params"]), take(batch["warm"]))
     np.testing.assert_allclose(np.asarray(again.forces), np.asarray(r.forces)[perm], rtol=1e-10, atol=1e-12)
     np.testing.assert_array_equal(np.asarray(again.status), np.asarray(r.status)[perm])
 
 
 def test_warm_start_from_the_solution_converges_at_once(batch):
     r = batch["result"]
-    again = solve8(batch["problems"], jnp.asarray(batch["mu"]), jnp.asarray(batch["f_max"]), r.solution)
+    again = solve8(batch["problems"], batch["params"], r.solution)
     solved = np.asarray(r.status) == C.STATUS_SOLVED
     assert np.all(np.asarray(again.iterations)[solved] < np.asarray(r.iterations)[solved])
     np.testing.assert_allclose(np.asarray(again.forces)[solved], np.asarray(r.forces)[solved], atol=1e-5)
@@ -450,9 +480,7 @@ def test_sample_problems_are_walking_trots_the_solver_handles(robot):
     yaw_rates = np.asarray(problems.x_ref[:, 0, 11])
     assert np.all(np.abs(yaw_rates) <= 0.5) and np.ptp(yaw_rates) > 0.1
     np.testing.assert_allclose(np.asarray(problems.x_ref[:, :, 6:8]).__abs__().max(), 0.5, rtol=1e-6)
-    mu = jnp.full(BATCH, 0.9)
-    f_max = jnp.full(BATCH, 25.0)
-    r = solve8(problems, mu, f_max, jax.vmap(C.initial_solution)(problems))
+    r = solve8(problems, batched_params(np.full(BATCH, 0.9), np.full(BATCH, 25.0)), jax.vmap(C.initial_solution)(problems))
     assert np.all(np.asarray(r.status) == C.STATUS_SOLVED)
     assert np.max(np.abs(np.asarray(r.trajectory[..., 2]) - float(params.robot.height))) < 0.02
 
@@ -463,7 +491,7 @@ def test_gradient_through_solve_matches_finite_differences(batch):
     prob = jax.tree_util.tree_map(lambda a: a[2], batch["problems"])
     warm = jax.tree_util.tree_map(lambda a: a[2], batch["warm"])
     weights = jnp.asarray(np.random.default_rng(8).normal(size=(4, 3)))
-    params = MPCParams(mu=batch["mu"][2], f_max=batch["f_max"][2])
+    params = member(batch["params"], 2)
 
     def scalar(x0, mass):
         r = C.solve(prob.replace(x0=x0, mass=mass), params, warm, eps_abs=EPS, eps_rel=EPS)
@@ -477,7 +505,7 @@ def test_gradient_through_solve_matches_finite_differences(batch):
         for i in (2, 6, 9):
             members.append(prob.replace(x0=prob.x0.at[i].add(sign * h)))
         members.append(prob.replace(mass=prob.mass + sign * h))
-    r = solve8(_stack(members), jnp.full(BATCH, params.mu), jnp.full(BATCH, params.f_max), _stack([warm] * BATCH))
+    r = solve8(_stack(members), _stack([params] * BATCH), _stack([warm] * BATCH))
     values = np.asarray(jnp.sum(weights * r.f0_local, axis=(1, 2)))
     fd = (values[:4] - values[4:]) / (2 * h)
     analytic = np.array([g_x0[2], g_x0[6], g_x0[9], g_mass])
@@ -485,14 +513,14 @@ def test_gradient_through_solve_matches_finite_differences(batch):
 
 
 @jax.jit
-def solve8_f32(problems, mu, f_max):
-    return C.solve_batch(problems, MPCParams(mu=mu, f_max=f_max), eps_abs=1e-4, eps_rel=1e-4)
+def solve8_f32(problems, params):
+    return C.solve_batch(problems, params, eps_abs=1e-4, eps_rel=1e-4)
 
 
 def test_float32_batch_agrees_with_float64(batch):
     cast = lambda tree: jax.tree_util.tree_map(lambda a: a.astype(jnp.float32), tree)
     problems = cast(batch["problems"])
-    r = solve8_f32(problems, jnp.asarray(batch["mu"], jnp.float32), jnp.asarray(batch["f_max"], jnp.float32))
+    r = solve8_f32(problems, cast(batch["params"]))
     assert r.forces.dtype == jnp.float32 and r.trajectory.dtype == jnp.float32
     assert np.all(np.isfinite(np.asarray(r.forces)))
     np.testing.assert_array_equal(np.asarray(r.status), np.asarray(batch["result"].status))
@@ -500,7 +528,7 @@ def test_float32_batch_agrees_with_float64(batch):
     np.testing.assert_allclose(np.asarray(r.f0_local[:6], np.float64), np.asarray(ref.f0_local[:6]), atol=2e-2)
     for i in range(6):
         prob = jax.tree_util.tree_map(lambda a: a[i], batch["problems"])
-        cond = condensed_qp(prob, MPCParams(mu=batch["mu"][i], f_max=batch["f_max"][i]))
+        cond = condensed_qp(prob, member(batch["params"], i))
         H, q, c = np.asarray(cond.H), np.asarray(cond.q), float(cond.constant)
         cost = lambda f: 0.5 * f @ H @ f + q @ f + c
         optimum = cost(np.asarray(ref.forces[i]).reshape(-1))
