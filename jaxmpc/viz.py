@@ -130,6 +130,12 @@ def _floats(text, default):
     return np.array([float(x) for x in text.split()]) if text is not None else np.array(default, float)
 
 
+def _frozen(a):
+    """``a`` made read-only: :func:`link_visuals` hands out cached arrays."""
+    a.setflags(write=False)
+    return a
+
+
 def _material_color(material, named):
     if material is None:
         return None
@@ -164,16 +170,20 @@ def _link_visuals(path):
                 raise ValueError(
                     f"link {link.get('name')!r} has a visual that is not a mesh; only <mesh> visuals are supported"
                 )
+            filename = mesh.get("filename")
+            mesh_path = None if filename is None else _mesh_path(filename, os.path.dirname(path))
+            if mesh_path is None or not os.path.isfile(mesh_path):
+                raise ValueError(f"link {link.get('name')!r}: mesh file {filename!r} not found (looked at {mesh_path})")
             origin = visual.find("origin")
             rpy = _floats(None if origin is None else origin.get("rpy"), [0, 0, 0])
             xyz = _floats(None if origin is None else origin.get("xyz"), [0, 0, 0])
             out.append(
                 LinkVisual(
                     link=link.get("name"),
-                    mesh=_mesh_path(mesh.get("filename"), os.path.dirname(path)),
-                    rotation=_rpy_rotation(rpy),
-                    translation=xyz,
-                    scale=_floats(mesh.get("scale"), [1, 1, 1]),
+                    mesh=mesh_path,
+                    rotation=_frozen(_rpy_rotation(rpy)),
+                    translation=_frozen(xyz),
+                    scale=_frozen(_floats(mesh.get("scale"), [1, 1, 1])),
                     color=_material_color(visual.find("material"), named),
                 )
             )
@@ -193,7 +203,8 @@ def link_visuals(urdf_path=None):
       tuple of :class:`LinkVisual`.
 
     Raises:
-      ValueError: the file does not exist, or a visual is not a mesh.
+      ValueError: the file does not exist, a visual is not a mesh, or a mesh
+        file is missing.
     """
     path = assets.solo12_urdf_path() if urdf_path is None else os.fspath(urdf_path)
     if not os.path.isfile(path):
@@ -281,7 +292,7 @@ def measured_velocity(q, v):
       (..., 3) NumPy array [m/s, m/s, rad/s].
     """
     q, v = np.asarray(q), np.asarray(v)
-    if q.ndim < 1 or q.shape[-1] < 7 or v.shape[:-1] != q.shape[:-1] or v.shape[-1] < 6:
+    if q.ndim < 1 or v.ndim < 1 or q.shape[-1] < 7 or v.shape[:-1] != q.shape[:-1] or v.shape[-1] < 6:
         raise ValueError(
             f"q (..., 19) and v (..., 18) must share their leading axes, got shapes {q.shape} and {v.shape}"
         )

@@ -141,7 +141,14 @@ def pinocchio_solo():
 
 PER_FRAME = ("feet", "footsteps", "swing/target", "forces", "mpc_prediction")
 STATIC_3D = ("base_trajectory", "touchdowns", "swing/commanded", "swing/actual")
-SERIES = ("velocity/{}/commanded", "velocity/{}/measured", "base_height/{}", "torques/{}", "qp_iterations/{}", "qp_status/{}")
+SERIES = (
+    "velocity/{}/commanded",
+    "velocity/{}/measured",
+    "base_height/{}",
+    "torques/{}",
+    "qp_iterations/{}",
+    "qp_status/{}",
+)
 
 
 def expected_entities(links, robots, per_frame=PER_FRAME, static=STATIC_3D, series=SERIES):
@@ -296,13 +303,33 @@ def test_link_visuals_match_pinocchio_visual_model(pinocchio_solo):
         viz.link_visuals("/nonexistent/robot.urdf")
 
 
-def test_link_visuals_refuse_non_mesh_geometry(tmp_path):
-    urdf = tmp_path / "box.urdf"
-    urdf.write_text(
-        '<robot name="r"><link name="a"><visual><geometry><box size="1 1 1"/></geometry></visual></link></robot>'
-    )
-    with pytest.raises(ValueError, match="not a mesh"):
+@pytest.mark.parametrize(
+    "geometry, message",
+    [('<box size="1 1 1"/>', "not a mesh"), ('<mesh filename="missing.stl"/>', "not found")],
+)
+def test_link_visuals_refuse_what_cannot_be_drawn(geometry, message, tmp_path):
+    urdf = tmp_path / "robot.urdf"
+    urdf.write_text(f'<robot name="r"><link name="a"><visual><geometry>{geometry}</geometry></visual></link></robot>')
+    with pytest.raises(ValueError, match=message):
         viz.link_visuals(urdf)
+
+
+def test_link_visuals_resolve_relative_meshes_and_named_materials(tmp_path):
+    (tmp_path / "meshes").mkdir()
+    (tmp_path / "meshes" / "a.stl").write_bytes(b"solid a\nendsolid a\n")
+    urdf = tmp_path / "robot.urdf"
+    urdf.write_text(
+        '<robot name="r"><material name="blue"><color rgba="0 0 1 1"/></material>'
+        '<link name="a"><visual><origin xyz="1 2 3" rpy="0 0 1.5707963267948966"/>'
+        '<geometry><mesh filename="meshes/a.stl" scale="2 2 2"/></geometry><material name="blue"/></visual></link>'
+        "</robot>"
+    )
+    (vis,) = viz.link_visuals(urdf)
+    assert vis.mesh == str(tmp_path / "meshes" / "a.stl") and vis.color == (0.0, 0.0, 1.0, 1.0)
+    np.testing.assert_allclose(vis.rotation, [[0, -1, 0], [1, 0, 0], [0, 0, 1]], atol=1e-12)
+    np.testing.assert_allclose(vis.translation, [1, 2, 3])
+    np.testing.assert_allclose(vis.scale, [2, 2, 2])
+    assert not vis.rotation.flags.writeable
 
 
 def test_measured_velocity_is_the_base_velocity_in_the_yawed_frame():
