@@ -46,10 +46,17 @@ saturate, or when the QP was not solved; ``Output.safety`` says so and
 ``Output.safety_reasons`` says why (``SAFETY_*`` bits). Non-finite inputs are
 replaced (double ``where``) before the QP, so that robot's QP is well posed
 and no NaN reaches the other robots of a batch or any gradient.
+
+Without the MPC's feedback (constant force references), the default
+weighting (force 50, posture 1) leaves a slowly unstable pitch/surge mode of
+a standing robot (growth about ``e^{2.4 t}`` in a rigid-contact simulation of
+the same model); with the force weight at or below the posture weight the
+posture task stabilises it. The MPC closes that loop in the full controller.
 """
 
 import jax
 import jax.numpy as jnp
+from jax import lax
 
 from jaxmpc import qp as qp_solver
 from jaxmpc import rbd
@@ -202,8 +209,11 @@ def friction_pyramid(mu):
     )
 
 
-def _small_solve(a, b):
-    return linalg.cho_solve(linalg.cholesky(a), b)
+def _spd_inverse(a):
+    """Inverse of a small symmetric positive definite matrix (pure-JAX Cholesky)."""
+    low, _ = linalg.chol_small(a)
+    inv = linalg.tri_inv_small(low)
+    return inv.T @ inv
 
 
 def _check_inputs(model, q, v, command, q_posture):
@@ -248,7 +258,7 @@ def build_problem(model, params: WBCParams, q, v, command: Command, q_posture) -
 
     # dv_b = Muu^{-1} (J_u^T S f~ - Muj dv_j - h_u): the base rows of M dv + h = S^T tau + J^T f.
     base_cols = jnp.concatenate([-M[:6, 6:], Jc[:, :6].T * s3], axis=1)
-    base_map = _small_solve(M[:6, :6], jnp.concatenate([base_cols, -h[:6, None]], axis=1))
+    base_map = _spd_inverse(M[:6, :6]) @ jnp.concatenate([base_cols, -h[:6, None]], axis=1)
     dv_map = jnp.concatenate([base_map[:, :-1], jnp.concatenate([eye, zeros], axis=1)])
     dv_offset = jnp.concatenate([base_map[:, -1], jnp.zeros(N_JOINTS, dtype)])
     tau_map = M[6:] @ dv_map + jnp.concatenate([zeros, -(Jc[:, 6:].T * s3)], axis=1)
@@ -341,7 +351,7 @@ def _active_set(problem: Problem, z, y):
     return lower, upper
 
 
-def _kkt_solve(problem: Problem, lower, upper):
+def _kkt_solve(problem: Problem, p_inv, lower, upper):
     """Minimiser of the QP with the rows ``lower | upper`` held at those bounds.
 
     Solves ``[P, A_s^T; A_s, -D] [z; y] = [-c; b_s]`` through the Schur
@@ -352,13 +362,13 @@ def _kkt_solve(problem: Problem, lower, upper):
     As = jnp.where(active[:, None], problem.A, 0)
     bs = jnp.where(lower, problem.l, jnp.where(upper, problem.u, 0))
     d = jnp.where(active, 0, 1).astype(problem.A.dtype)
-    fp = linalg.cholesky(problem.P)
-    pinv_at = linalg.cho_solve(fp, As.T)
-    fs = linalg.cholesky(As @ pinv_at + jnp.diag(d))
+    pinv_at = p_inv @ As.T
+    s_inv = _spd_inverse(As @ pinv_at + jnp.diag(d))
 
     def solve(r_z, r_y):
-        y = linalg.cho_solve(fs, As @ linalg.cho_solve(fp, r_z) - r_y)
-        return linalg.cho_solve(fp, r_z) - pinv_at @ y, y
+        pinv_r = p_inv @ r_z
+        y = s_inv @ (As @ pinv_r - r_y)
+        return pinv_r - pinv_at @ y, y
 
     z, y = solve(-problem.c, bs)
     dz, dy = solve(-problem.c - problem.P @ z - As.T @ y, bs - As @ z + d * y)
@@ -371,8 +381,8 @@ def polish(problem: Problem, z, y):
     ``POLISH_ROUNDS`` active-set solves, each from the active set of the
     previous point (OSQP's rule, which also adds violated rows and drops rows
     whose multiplier has the wrong sign). The result is accepted only if it is
-    finite, primal feasible and its multipliers have the signs of their bounds
-    (tolerance ``sqrt(eps)``, relative).
+    finite, primal feasible, its multipliers have the signs of their bounds
+    and rows off the active set carry none (tolerance ``sqrt(eps)``, relative).
 
     Args:
       problem: the QP.
@@ -383,9 +393,12 @@ def polish(problem: Problem, z, y):
     Returns:
       ``(z, y, ok)``: the polished point and whether it passed the checks.
     """
-    for _ in range(POLISH_ROUNDS):
-        lower, upper = _active_set(problem, z, y)
-        z, y = _kkt_solve(problem, lower, upper)
+    p_inv = _spd_inverse(problem.P)
+
+    def round_(_, zy):
+        return _kkt_solve(problem, p_inv, *_active_set(problem, *zy))
+
+    z, y = lax.fori_loop(0, POLISH_ROUNDS, round_, (z, y))
     tol = jnp.sqrt(jnp.finfo(problem.A.dtype).eps)
     r = problem.A @ z
     lower, upper = _active_set(problem, z, y)
@@ -393,12 +406,9 @@ def polish(problem: Problem, z, y):
         r <= problem.u + tol * (1 + jnp.abs(problem.u))
     )
     y_scale = 1 + jnp.max(jnp.abs(y))
-    eq = problem.equality
-    signs = jnp.all(jnp.where(eq, True, jnp.where(lower, y <= tol * y_scale, True))) & jnp.all(
-        jnp.where(eq, True, jnp.where(upper, y >= -tol * y_scale, True))
-    )
-    off = ~(lower | upper)
-    idle = jnp.all(jnp.where(off, jnp.abs(y) <= tol * y_scale, True))
+    free = problem.equality
+    signs = jnp.all(free | ~lower | (y <= tol * y_scale)) & jnp.all(free | ~upper | (y >= -tol * y_scale))
+    idle = jnp.all((lower | upper) | (jnp.abs(y) <= tol * y_scale))
     finite = jnp.all(jnp.isfinite(z)) & jnp.all(jnp.isfinite(y))
     return z, y, feasible & signs & idle & finite
 

@@ -1,0 +1,324 @@
+"""Tests of the whole-body controller (jaxmpc.wbc, seed section 10).
+
+The reference for the torques is ``tests/tsid_reference.py``: an independent
+float64 restatement of TSID's ``InverseDynamicsFormulationAccForce`` in
+NumPy, on Pinocchio's M, nle, LOCAL_WORLD_ALIGNED Jacobians and classical
+drifts, with TSID's task definitions, solved by ProxQP (full 30-variable
+problem, no elimination). TSID itself cannot be imported beside pin 4.1.0
+(tsid 1.10.0 aborts with "double free or corruption"); in a separate
+environment with tsid 1.7.1 and pin 3.4.0 that reference agreed with TSID to
+1e-12 N m on random states, stance sets and active torque bounds. Set
+``JAXMPC_TSID_PYTHON`` to such an environment's python to also compare with
+TSID here (:func:`test_torques_match_tsid_itself`).
+"""
+
+import os
+import subprocess
+import sys
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxmpc import rbd, wbc
+from jaxmpc.params import FOOT_FRAMES, STANDING_JOINTS, WBCParams
+from jaxmpc.qp import status as qp_status
+
+sys.path.insert(0, os.path.dirname(__file__))
+import tsid_reference as ref  # noqa: E402
+
+BATCH = 64
+Q_POSTURE = np.array(STANDING_JOINTS)
+
+
+def to_command(case, dtype=jnp.float64):
+    return wbc.Command(
+        contacts=jnp.asarray(case["stance"], dtype),
+        forces=jnp.asarray(case["f_ref"], dtype),
+        contact_positions=jnp.asarray(case["contact_pos"], dtype),
+        foot_positions=jnp.asarray(case["foot_pos"], dtype),
+        foot_velocities=jnp.asarray(case["foot_vel"], dtype),
+        foot_accelerations=jnp.asarray(case["foot_acc"], dtype),
+    )
+
+
+def stack(trees):
+    return jax.tree_util.tree_map(lambda *x: jnp.stack(x), *trees)
+
+
+@pytest.fixture(scope="module")
+def params():
+    return jax.tree_util.tree_map(lambda x: jnp.asarray(x, jnp.float64), WBCParams())
+
+
+@pytest.fixture(scope="module")
+def gains(params):
+    return {k: float(getattr(params, k)) for k in ref.GAIN_NAMES}
+
+
+@pytest.fixture(scope="module")
+def pin_model():
+    model = ref.solo12_model(rbd.solo12_urdf_path())
+    return model, model.createData()
+
+
+@pytest.fixture(scope="module")
+def model():
+    return rbd.build_model(dtype=jnp.float64)
+
+
+@pytest.fixture(scope="module")
+def cases(pin_model):
+    model, data = pin_model
+    rng = np.random.default_rng(2024)
+    stances = [rng.integers(0, 2, 4).astype(bool) for _ in range(BATCH)]
+    stances[:16] = [np.array([(k >> i) & 1 for i in range(4)], bool) for k in range(16)]
+    return [ref.sample_case(rng, model, data, s, Q_POSTURE) for s in stances]
+
+
+@pytest.fixture(scope="module")
+def batched_control(model, params):
+    def one(q, v, command):
+        return wbc.control(model, params, q, v, command, jnp.asarray(Q_POSTURE))
+
+    return jax.jit(jax.vmap(one))
+
+
+@pytest.fixture(scope="module")
+def single_control(model):
+    def one(params, q, v, command):
+        return wbc.control(model, params, q, v, command, jnp.asarray(Q_POSTURE))
+
+    return jax.jit(one)
+
+
+@pytest.fixture(scope="module")
+def build(model):
+    def one(params, q, v, command):
+        return wbc.build_problem(model, params, q, v, command, jnp.asarray(Q_POSTURE))
+
+    return jax.jit(one)
+
+
+@pytest.fixture(scope="module")
+def polish():
+    return jax.jit(wbc.polish)
+
+
+@pytest.fixture(scope="module")
+def batch_inputs(cases):
+    q = jnp.stack([jnp.asarray(c["q"]) for c in cases])
+    v = jnp.stack([jnp.asarray(c["v"]) for c in cases])
+    return q, v, stack([to_command(c) for c in cases])
+
+
+@pytest.fixture(scope="module")
+def batch_output(batched_control, batch_inputs):
+    return jax.block_until_ready(batched_control(*batch_inputs))
+
+
+def test_friction_pyramid_is_the_linearised_cone():
+    mu = 0.7
+    B = np.asarray(wbc.friction_pyramid(mu))
+    rng = np.random.default_rng(0)
+    f = rng.normal(size=(2000, 3)) * [1.0, 1.0, 0.5] + [0.0, 0.0, 1.0]
+    inside = (np.abs(f[:, 0]) <= mu * f[:, 2]) & (np.abs(f[:, 1]) <= mu * f[:, 2])
+    np.testing.assert_array_equal(np.all(f @ B[:4].T <= 0, axis=1), inside)
+    np.testing.assert_allclose(f @ B[4], f[:, 2])
+
+
+def test_problem_solution_matches_reference(build, polish, params, gains, pin_model, cases):
+    """The reduced QP of :func:`wbc.build_problem`, solved by ProxQP, gives
+    the reference's torques (the formulation alone, without the ADMM solver);
+    :func:`wbc.polish` returns the same solution from ProxQP's point and from
+    one perturbed by 1 %."""
+    import proxsuite
+
+    rng = np.random.default_rng(1)
+    pm, pd = pin_model
+    for case in cases[:6]:
+        problem = build(params, jnp.asarray(case["q"]), jnp.asarray(case["v"]), to_command(case))
+        P, c, A, l, u = (np.asarray(x) for x in (problem.P, problem.c, problem.A, problem.l, problem.u))
+        solver = proxsuite.proxqp.dense.QP(wbc.N_VARIABLES, 0, wbc.N_ROWS)
+        solver.settings.eps_abs = 1e-11
+        solver.settings.eps_rel = 0.0
+        solver.init(P, c, None, None, A, np.maximum(l, -1e20), np.minimum(u, 1e20))
+        solver.solve()
+        tau_ref, dv_ref, f_ref, ok_ref = ref.reference_wbc(pm, pd, case, gains, hessian_regularization=0.0)
+        assert ok_ref
+        x, y = solver.results.x, solver.results.z
+        rough = (x * (1 + 1e-2 * rng.normal(size=x.shape)), y * (1 + 1e-2 * rng.normal(size=y.shape)))
+        for start in [(x, y), rough]:
+            z, _, ok = polish(problem, jnp.asarray(start[0]), jnp.asarray(start[1]))
+            assert bool(ok)
+            dv, f, tau = wbc.decode(problem, z)
+            np.testing.assert_allclose(np.asarray(tau), tau_ref, rtol=0, atol=1e-9)
+            np.testing.assert_allclose(np.asarray(f), f_ref, rtol=0, atol=1e-8)
+            np.testing.assert_allclose(np.asarray(dv), dv_ref, rtol=0, atol=1e-7)
+
+
+def test_build_problem_rejects_bad_shapes(model, params, cases):
+    command = to_command(cases[0])
+    with pytest.raises(ValueError, match="q must have shape"):
+        wbc.build_problem(model, params, jnp.zeros(18), jnp.zeros(18), command, jnp.asarray(Q_POSTURE))
+    bad = command.replace(forces=jnp.zeros((3, 4)))
+    with pytest.raises(ValueError, match="command.forces"):
+        wbc.build_problem(model, params, jnp.asarray(cases[0]["q"]), jnp.zeros(18), bad, jnp.asarray(Q_POSTURE))
+
+
+def test_torques_match_tsid_reference(batch_output, cases, gains, pin_model):
+    """64 random states (all 16 stance sets, then random ones; the issue asks
+    for 50): torques agree with the TSID restatement within 1e-6 N m."""
+    pm, pd = pin_model
+    out = batch_output
+    assert np.all(np.asarray(out.polished))
+    assert not np.any(np.asarray(out.safety_reasons) & wbc.SAFETY_QP_FAILED)
+    errors = []
+    for i, case in enumerate(cases):
+        tau_ref, dv_ref, f_ref, ok = ref.reference_wbc(pm, pd, case, gains, hessian_regularization=0.0)
+        assert ok
+        errors.append(np.abs(np.asarray(out.qp_torques[i]) - tau_ref).max())
+        np.testing.assert_allclose(np.asarray(out.forces[i]), f_ref, rtol=0, atol=1e-6)
+        np.testing.assert_allclose(np.asarray(out.accelerations[i]), dv_ref, rtol=0, atol=1e-5)
+    assert max(errors) < 1e-6, max(errors)
+
+
+@pytest.mark.skipif("JAXMPC_TSID_PYTHON" not in os.environ, reason="set JAXMPC_TSID_PYTHON to a python with tsid")
+def test_torques_match_tsid_itself(batch_output, cases, gains, tmp_path):
+    """The same cases solved by TSID (run in its own environment)."""
+    path_in, path_out = tmp_path / "cases.npz", tmp_path / "tsid.npz"
+    ref.save_cases(path_in, cases, gains, rbd.solo12_urdf_path())
+    script = os.path.join(os.path.dirname(__file__), "tsid_reference.py")
+    subprocess.run([os.environ["JAXMPC_TSID_PYTHON"], script, str(path_in), str(path_out)], check=True)
+    tsid_out = np.load(path_out)
+    assert np.all(tsid_out["status"] == 0)
+    np.testing.assert_allclose(np.asarray(batch_output.qp_torques), tsid_out["tau"], rtol=0, atol=1e-6)
+
+
+def test_polish_rejects_an_infeasible_problem(build, polish, params, cases):
+    """With 1 mN m of torque the legs cannot carry the robot: no polished point
+    passes the checks."""
+    case = next(c for c in cases if c["stance"].all())
+    weak = params.replace(torque_limit=jnp.asarray(1e-3))
+    problem = build(weak, jnp.asarray(case["q"]), jnp.asarray(case["v"]), to_command(case))
+    _, _, ok = polish(problem, jnp.zeros(wbc.N_VARIABLES), jnp.zeros(wbc.N_ROWS))
+    assert not bool(ok)
+
+
+def test_damping_torques(params):
+    v = jnp.concatenate([jnp.zeros(6), jnp.array([1.0, -2.0, 1e3, -1e3, jnp.nan, jnp.inf] + [0.5] * 6)])
+    tau = np.asarray(wbc.damping_torques(params, v))
+    kd, lim = float(params.safety_damping), float(params.torque_limit)
+    expected = np.clip(-kd * np.array([1.0, -2.0, 1e3, -1e3, 0.0, 0.0] + [0.5] * 6), -lim, lim)
+    np.testing.assert_array_equal(tau, expected)
+
+
+def test_safety_reasons(params):
+    q = jnp.concatenate([jnp.zeros(6), jnp.ones(1), jnp.asarray(Q_POSTURE)])
+    v = jnp.zeros(18)
+    tau = jnp.zeros(12)
+    none = jnp.zeros(12, bool)
+
+    def reasons(q=q, v=v, finite=True, tau=tau, saturated=none, solved=True):
+        return int(wbc.safety_reasons(params, q, v, jnp.asarray(finite), tau, saturated, jnp.asarray(solved)))
+
+    assert reasons() == 0
+    assert reasons(finite=False) == wbc.SAFETY_NONFINITE
+    assert reasons(tau=tau.at[3].set(jnp.nan)) == wbc.SAFETY_NONFINITE
+    limits = np.tile(np.asarray(params.safety_q_limit), 4)
+    for j in range(12):
+        assert reasons(q=q.at[7 + j].set(limits[j] + 1e-3)) == wbc.SAFETY_Q_LIMIT
+        assert reasons(q=q.at[7 + j].set(-limits[j] + 1e-3)) == 0
+    assert reasons(v=v.at[6 + 5].set(-100.5)) == wbc.SAFETY_V_LIMIT
+    assert reasons(v=v.at[2].set(500.0)) == 0
+    assert reasons(saturated=none.at[4].set(True)) == 0
+    assert reasons(saturated=none.at[4].set(True).at[9].set(True)) == wbc.SAFETY_SATURATION
+    assert reasons(solved=False) == wbc.SAFETY_QP_FAILED
+    both = reasons(v=v.at[6].set(101.0), saturated=none.at[0].set(True).at[1].set(True))
+    assert both == wbc.SAFETY_V_LIMIT | wbc.SAFETY_SATURATION
+
+
+def test_nan_robot_is_flagged_and_isolated(batched_control, batch_inputs, batch_output, params):
+    """A NaN state for one robot of 64 flags it (damping torques) and leaves
+    the other 63 outputs bit-identical."""
+    q, v, command = batch_inputs
+    k = 17
+    out = jax.block_until_ready(batched_control(q.at[k, 9].set(jnp.nan), v.at[k, 2].set(jnp.nan), command))
+    assert bool(out.safety[k])
+    assert int(out.safety_reasons[k]) & wbc.SAFETY_NONFINITE
+    np.testing.assert_array_equal(np.asarray(out.torques[k]), np.asarray(wbc.damping_torques(params, v[k])))
+    others = np.arange(BATCH) != k
+    for name in ("torques", "qp_torques", "accelerations", "forces", "qp_status", "polished", "safety_reasons"):
+        np.testing.assert_array_equal(np.asarray(getattr(out, name))[others], np.asarray(getattr(batch_output, name))[others])
+
+
+def test_limits_switch_to_damping(batched_control, batch_inputs, batch_output, params):
+    """A knee beyond its 3.14 rad bound or a joint speed beyond 100 rad/s
+    flags that robot, which gets the damping torques; the others are unchanged."""
+    q, v, command = batch_inputs
+    q = q.at[5, 7 + 8].set(3.2)
+    v = v.at[6, 6 + 1].set(-150.0)
+    out = jax.block_until_ready(batched_control(q, v, command))
+    assert int(out.safety_reasons[5]) & wbc.SAFETY_Q_LIMIT
+    assert int(out.safety_reasons[6]) & wbc.SAFETY_V_LIMIT
+    for k in (5, 6):
+        np.testing.assert_array_equal(np.asarray(out.torques[k]), np.asarray(wbc.damping_torques(params, v[k])))
+    others = np.ones(BATCH, bool)
+    others[[5, 6]] = False
+    np.testing.assert_array_equal(np.asarray(out.torques)[others], np.asarray(batch_output.torques)[others])
+
+
+def test_standing_still_in_mujoco(model, params, single_control):
+    """Four feet down, f_ref = m g / 4 each: the robot stays put for 2 s of
+    CPU MuJoCo (1 ms steps), base drift under 1 mm.
+
+    MuJoCo's soft contacts let the feet sink about 3 mm below the keyframe's
+    touching pose, so the robot is first brought to rest (1.5 s) by the same
+    controller with the force weight lowered to the posture weight, feet
+    anchored where they are. The hold then uses the default weights with the
+    feet anchored at their positions at its start. (With constant force
+    references and no MPC, the default 50:1 force/posture weighting leaves a
+    slowly unstable pitch/surge mode, growth about e^{2.4 t} in a rigid-contact
+    simulation of the same model; from rest it stays far below 1 mm in 2 s.)
+    """
+    import mujoco
+
+    from sims import solo12
+
+    mj = solo12.build_model()
+    data = mujoco.MjData(mj)
+    mujoco.mj_resetDataKeyframe(mj, data, mj.key("standing").id)
+    mujoco.mj_forward(mj, data)
+    weight = float(rbd.total_mass(model)) * 9.81
+    zeros = jnp.zeros((4, 3))
+
+    def command(feet):
+        return wbc.Command(
+            contacts=jnp.ones(4),
+            forces=zeros.at[:, 2].set(weight / 4),
+            contact_positions=feet,
+            foot_positions=feet,
+            foot_velocities=zeros,
+            foot_accelerations=zeros,
+        )
+
+    def step(p, anchors=None):
+        q, v = rbd.from_mujoco(jnp.asarray(data.qpos), jnp.asarray(data.qvel))
+        feet = rbd.frame_placement(model, q, FOOT_FRAMES)[1] if anchors is None else anchors
+        out = single_control(p, q, v, command(feet))
+        assert not bool(out.safety), int(out.safety_reasons)
+        data.ctrl[:] = np.asarray(out.torques)
+        mujoco.mj_step(mj, data)
+        return feet
+
+    settle = params.replace(force_weight=params.posture_weight)
+    for _ in range(1500):
+        step(settle)
+    anchors = step(params)
+    base0 = data.qpos[:3].copy()
+    drift = 0.0
+    for _ in range(2000):
+        step(params, anchors)
+        drift = max(drift, float(np.linalg.norm(data.qpos[:3] - base0)))
+    assert drift < 1e-3, drift
