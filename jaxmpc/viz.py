@@ -15,7 +15,8 @@ spaced, ``"t"`` gives their times):
   (vx [m/s], vy [m/s], wz [rad/s] in the local frame); ``feet``,
   ``footsteps``, ``swing_target``, ``forces`` (N, T, 4, 3) (world frame, feet
   FL, FR, HL, HR; [m] or [N]); ``contact`` (N, T, 4) (1 stance, 0 swing);
-  ``mpc_prediction`` (N, T, H, 3) [m]; ``qp_iterations``, ``qp_status`` (N, T).
+  ``mpc_prediction`` (N, T, H, 3) (MPC-predicted CoM positions [m]);
+  ``qp_iterations``, ``qp_status`` (N, T).
 
 Only ``t`` and ``q`` are required; whatever else is present is logged.
 
