@@ -8,6 +8,7 @@ shoulders, reference height, standing pose) are computed from the Solo12 URDF
 through :mod:`jaxmpc.rbd`, never typed in.
 """
 
+import dataclasses
 import functools
 import math
 
@@ -111,14 +112,10 @@ class MPCParams:
       f_max: upper bound on each normal force, eq. 65 [N].
     """
 
-    state_weights: jnp.ndarray = None
+    state_weights: jnp.ndarray = dataclasses.field(default_factory=lambda: jnp.asarray(default_state_weights()))
     force_weight: jnp.ndarray = 1e-5
     mu: jnp.ndarray = 0.9
     f_max: jnp.ndarray = 25.0
-
-    def __post_init__(self):
-        if self.state_weights is None:
-            object.__setattr__(self, "state_weights", jnp.asarray(default_state_weights()))
 
 
 @pytree_dataclass
@@ -132,7 +129,11 @@ class WBCParams:
       mu: friction coefficient of the contact cones.
       f_min: smallest normal force of a stance foot [N].
       f_max: largest normal force of a stance foot [N].
-      force_weight: weight of the force-reference tasks.
+      force_weight: weight of the force-reference tasks. The later value of
+        the original (1000, REFERENCE.md section 2) rather than the 2020 value
+        (50): with 50 and no base task the inverse dynamics trades the MPC's
+        forces for posture and a trotting Solo12 rises by 1-2 cm per step;
+        with 1000 the forces follow the MPC and the height stays within 2 mm.
       foot_kp: swing-foot tracking stiffness [1/s^2]; foot_kd its damping [1/s].
       foot_weight: swing-foot tracking weight.
       torque_limit: joint torque bound [N m] (the real robot's 2.5 N m).
@@ -150,17 +151,14 @@ class WBCParams:
     mu: jnp.ndarray = 0.9
     f_min: jnp.ndarray = 1.0
     f_max: jnp.ndarray = 25.0
-    force_weight: jnp.ndarray = 50.0
+    force_weight: jnp.ndarray = 1000.0
     foot_kp: jnp.ndarray = 100.0
     foot_kd: jnp.ndarray = 2.0 * math.sqrt(100.0)
     foot_weight: jnp.ndarray = 500.0
     torque_limit: jnp.ndarray = 2.5
-    safety_q_limit: jnp.ndarray = (1.2, 2.1, 3.14)
+    safety_q_limit: jnp.ndarray = dataclasses.field(default_factory=lambda: jnp.asarray([1.2, 2.1, 3.14]))
     safety_v_limit: jnp.ndarray = 100.0
     safety_damping: jnp.ndarray = 0.1
-
-    def __post_init__(self):
-        object.__setattr__(self, "safety_q_limit", jnp.asarray(self.safety_q_limit))
 
 
 @pytree_dataclass

@@ -8,7 +8,7 @@ rollouts keep only the small signals they need.
 
 Public functions:
   put_model(model)                        the ``mjx.Model`` of a ``mujoco.MjModel``.
-  initial_data(mjx_model, qpos, qvel)     one robot's ``mjx.Data`` at a state.
+  initial_data(model, mjx_model, qpos)    one robot's ``mjx.Data`` at a state.
   stack(tree, n)                          n copies of a pytree along a new axis.
   joint_pd(params, state, data)           the joint PD policy towards q0.
   rollout(...)                            scan physics and policy, vmap over robots.
@@ -27,12 +27,20 @@ def put_model(model: mujoco.MjModel) -> mjx.Model:
     return mjx.put_model(model)
 
 
-def initial_data(mjx_model: mjx.Model, qpos, qvel=None) -> mjx.Data:
-    """``mjx.Data`` at ``qpos`` (and ``qvel``, zero when omitted), kinematics computed."""
-    data = mjx.make_data(mjx_model)
-    qpos = jnp.asarray(qpos, dtype=data.qpos.dtype)
-    qvel = jnp.zeros_like(data.qvel) if qvel is None else jnp.asarray(qvel, dtype=data.qvel.dtype)
-    return mjx.forward(mjx_model, data.replace(qpos=qpos, qvel=qvel))
+def initial_data(model: mujoco.MjModel, mjx_model: mjx.Model, qpos, qvel=None) -> mjx.Data:
+    """One robot's ``mjx.Data`` at ``qpos`` (and ``qvel``, zero when omitted).
+
+    The kinematics are computed by CPU MuJoCo (``mj_forward``) and moved to
+    the device: MJX's own ``forward`` would be compiled for this one call.
+    Leaves keep the dtypes of ``mjx.make_data`` (``put_data`` gives int64
+    under x64 where MJX uses int32).
+    """
+    data = mujoco.MjData(model)
+    data.qpos[:] = qpos
+    data.qvel[:] = 0.0 if qvel is None else qvel
+    mujoco.mj_forward(model, data)
+    template = mjx.make_data(mjx_model)
+    return jax.tree_util.tree_map(lambda t, x: jnp.asarray(x, t.dtype), template, mjx.put_data(model, data))
 
 
 def stack(tree, n: int):

@@ -45,7 +45,7 @@ def standing(n_robots: int = 8, duration: float = 2.0, friction: float = 1.0, pd
     model = solo12.build_model(friction=friction)
     n_steps = int(round(duration / model.opt.timestep))
     mjx_model = ro.put_model(model)
-    data = ro.stack(ro.initial_data(mjx_model, model.key_qpos[0]), n_robots)
+    data = ro.stack(ro.initial_data(model, mjx_model, model.key_qpos[0]), n_robots)
     params = dict(
         kp=jnp.asarray(pd.kp),
         kd=jnp.asarray(pd.kd),

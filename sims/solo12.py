@@ -29,6 +29,7 @@ from jaxmpc.params import FOOT_FRAMES, STANDING_JOINTS
 __all__ = [
     "JOINT_NAMES",
     "TORQUE_LIMIT",
+    "CONTACT_TIMECONST",
     "foot_radius",
     "build_spec",
     "build_model",
@@ -41,6 +42,12 @@ TORQUE_LIMIT = 2.5
 """Motor torque bound [N m]: the real Solo12's 2.5 N m (the original controller
 clipped its torques there), not the URDF's ``effort="1000"``, which is a
 placeholder."""
+
+CONTACT_TIMECONST = 0.005
+"""Foot contact time constant [s] (MuJoCo ``solref``). MuJoCo's default 0.02
+lets a standing Solo12 sink 3 mm and a trotting one about 8 mm, which the
+whole-body controller's contact task (which anchors each stance foot where it
+touched down) fights; 0.005 (five physics steps) keeps it under 0.5 mm."""
 
 _FOOT_MESH = "package://example-robot-data/robots/solo_description/meshes/stl/with_foot/solo_foot.stl"
 
@@ -153,6 +160,7 @@ def build_spec(
             geomname2=f"{name}_sphere",
             condim=3,
             friction=[friction, friction, 0.005, 0.0001, 0.0001],
+            solref=[CONTACT_TIMECONST, 1.0],
         )
 
     for joint in JOINT_NAMES:

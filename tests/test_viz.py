@@ -42,16 +42,7 @@ def rollout():
     qpos1[2] += 0.02
     qvel1 = np.zeros(model.nv)
     qvel1[0], qvel1[5] = 0.2, 0.5
-    # The initial states come from CPU MuJoCo: ro.initial_data (MJX's forward) costs 18 s of
-    # compilation here (45 s run eagerly), more than the rollout's. put_data's integer leaves
-    # are int64 under x64, MJX's own int32: the dtypes of make_data's are kept.
-    template = mjx.make_data(mjx_model)
-    initial = []
-    for qpos, qvel in ((qpos0, np.zeros(model.nv)), (qpos1, qvel1)):
-        d = mujoco.MjData(model)
-        d.qpos[:], d.qvel[:] = qpos, qvel
-        mujoco.mj_forward(model, d)
-        initial.append(jax.tree_util.tree_map(lambda t, x: np.asarray(x, t.dtype), template, mjx.put_data(model, d)))
+    initial = [ro.initial_data(model, mjx_model, qpos0), ro.initial_data(model, mjx_model, qpos1, qvel1)]
     data = jax.tree_util.tree_map(lambda a, b: jnp.stack([a, b]), *initial)
     pd = JointPDParams()
     params = dict(

@@ -1,0 +1,322 @@
+"""The reactive-walking controller: measured state in, joint torques out.
+
+This module wires the parts of the method together and knows nothing about
+the simulator: it takes the measured state (section 1's state estimate, in
+:mod:`jaxmpc.rbd`'s convention) and a velocity command, and returns torques,
+so it can drive MJX, CPU MuJoCo or a real robot.
+
+Every ``k_mpc`` control steps (:func:`mpc_update`):
+  MpcInterface (section 2) -> footstep plan (section 3) -> reference X*
+  (section 5) -> centroidal MPC (sections 6-9): the forces f0, the next
+  footholds, the predicted trajectory.
+Every control step (:func:`control_step`):
+  gait phase timing -> foot trajectory generators (section 4) -> whole-body
+  inverse dynamics (section 10) -> torques; the gait matrix rolls (eq. 19) at
+  the end of each MPC step.
+
+:func:`controller_step` is the two together behind one pure function, with
+the MPC chosen by the step counter. Under ``vmap`` a batched predicate runs
+both branches for every robot, so batched rollouts that keep every robot on
+the same schedule call :func:`mpc_update` and :func:`control_step` directly
+(an outer scan over MPC steps around an inner scan over control steps, see
+:mod:`sims.closed_loop`).
+
+Public names:
+  Measurement, ControllerState, Diagnostics
+  init_state(params, measurement, gait)
+  mpc_update(params, state, measurement, command)
+  control_step(params, state, measurement, command)
+  controller_step(params, state, measurement, command)
+"""
+
+import jax
+import jax.numpy as jnp
+
+from jaxmpc import centroidal, footsteps, frames, gait as gaits, rbd, reference, swing, wbc
+from jaxmpc.params import FOOT_FRAMES, Params
+from jaxmpc.pytree import pytree_dataclass
+
+__all__ = [
+    "Measurement",
+    "ControllerState",
+    "Diagnostics",
+    "init_state",
+    "mpc_update",
+    "control_step",
+    "controller_step",
+]
+
+
+@pytree_dataclass
+class Measurement:
+    """The state estimate of seed section 1.
+
+    Attributes:
+      q: (19,) configuration: base position, quaternion (x, y, z, w), joints.
+      v: (18,) base linear and angular velocity in the base frame, joints.
+    """
+
+    q: jnp.ndarray
+    v: jnp.ndarray
+
+
+@pytree_dataclass
+class ControllerState:
+    """What the controller carries from one control step to the next.
+
+    Attributes:
+      tick: () control steps since the start.
+      gait: the gait being followed (eq. 19 matrix and its pattern).
+      solution: the MPC solver's iterate, warm start of the next call.
+      forces: (4, 3) the latest MPC forces f0, world frame [N].
+      footholds: (4, 3) next touch-down of each foot, world frame [m].
+      prediction: (horizon, 12) the latest MPC predicted states X_1..X_n
+        (local frame of that MPC call).
+      prediction_world: (horizon, 3) the predicted CoM positions, world [m].
+      mpc_status: () the latest MPC status (``centroidal.STATUS_*``).
+      mpc_iterations: () its solver iterations.
+      swing: the foot trajectory generators' state.
+      anchors: (4, 3) contact anchors of the stance feet, world frame [m]:
+        where each foot touched down.
+      contacts: (4,) contact status of the previous control step.
+    """
+
+    tick: jnp.ndarray
+    gait: gaits.GaitState
+    solution: centroidal.Solution
+    forces: jnp.ndarray
+    footholds: jnp.ndarray
+    prediction: jnp.ndarray
+    prediction_world: jnp.ndarray
+    mpc_status: jnp.ndarray
+    mpc_iterations: jnp.ndarray
+    swing: swing.SwingState
+    anchors: jnp.ndarray
+    contacts: jnp.ndarray
+
+
+@pytree_dataclass
+class Diagnostics:
+    """Per-control-step signals for logging and metrics (world frame).
+
+    Attributes:
+      contacts: (4,) planned contact status.
+      forces: (4, 3) MPC force references handed to the WBC [N].
+      wbc_forces: (4, 3) the WBC's contact forces [N].
+      footholds: (4, 3) next planned touch-downs [m].
+      swing_target: (4, 3) swing generator position commands [m].
+      feet: (4, 3) measured foot positions [m].
+      prediction_world: (horizon, 3) MPC-predicted CoM positions [m].
+      mpc_status, mpc_iterations: the latest MPC solve.
+      wbc_qp_status: the WBC solver's status.
+      safety: whether the safety damping controller is active.
+      safety_reasons: its ``wbc.SAFETY_*`` bits.
+    """
+
+    contacts: jnp.ndarray
+    forces: jnp.ndarray
+    wbc_forces: jnp.ndarray
+    footholds: jnp.ndarray
+    swing_target: jnp.ndarray
+    feet: jnp.ndarray
+    prediction_world: jnp.ndarray
+    mpc_status: jnp.ndarray
+    mpc_iterations: jnp.ndarray
+    wbc_qp_status: jnp.ndarray
+    safety: jnp.ndarray
+    safety_reasons: jnp.ndarray
+
+
+def _velocity_ref(command):
+    """lq_dot* of eq. 30 from the command (vx, vy, wz)."""
+    zero = jnp.zeros((), command.dtype)
+    return jnp.stack([command[0], command[1], zero, zero, zero, command[2]])
+
+
+def _interface(params: Params, q, v):
+    """The MpcInterface (section 2) at the measured state."""
+    model = params.model
+    _, feet = rbd.frame_placement(model, q, FOOT_FRAMES)
+    com = rbd.center_of_mass(model, q)
+    com_v = rbd.com_velocity(model, q, v)
+    rot = frames.quaternion_to_rotation(q[3:7])
+    iface = frames.mpc_interface(
+        q[:3], q[3:7], rot @ v[:3], rot @ v[3:6], feet, com, com_v, params.robot.shoulders
+    )
+    return iface
+
+
+def init_state(params: Params, measurement: Measurement, gait: gaits.Gait) -> ControllerState:
+    """The controller at rest at the measured state, following ``gait``.
+
+    The first MPC call is warm-started from ``centroidal.initial_solution``.
+    """
+    q = jnp.asarray(measurement.q)
+    _, feet = rbd.frame_placement(params.model, q, FOOT_FRAMES)
+    horizon = params.timing.horizon
+    dtype = q.dtype
+    gait_state = gaits.init_gait_state(gait, params.timing)
+    contacts = gaits.contact_sequence(gait, horizon)
+    zeros_h = jnp.zeros((horizon, 4, 3), dtype)
+    problem = centroidal.make_problem(
+        jnp.zeros(12, dtype),
+        jnp.zeros((horizon, 12), dtype),
+        zeros_h,
+        contacts,
+        params.robot.mass,
+        params.robot.inertia,
+        params.timing.dt_mpc,
+        dtype=dtype,
+    )
+    return ControllerState(
+        tick=jnp.zeros((), jnp.int32),
+        gait=gait_state,
+        solution=centroidal.initial_solution(problem),
+        forces=jnp.zeros((4, 3), dtype),
+        footholds=feet,
+        prediction=jnp.zeros((horizon, 12), dtype),
+        prediction_world=jnp.broadcast_to(feet.mean(axis=0), (horizon, 3)),
+        mpc_status=jnp.zeros((), jnp.int32),
+        mpc_iterations=jnp.zeros((), jnp.int32),
+        swing=swing.init_swing_state(feet),
+        anchors=feet,
+        contacts=contacts[0],
+    )
+
+
+def mpc_update(params: Params, state: ControllerState, measurement: Measurement, command) -> ControllerState:
+    """One MPC step: sections 2, 3, 5 and 6-9 at the measured state.
+
+    Args:
+      params: all parameters.
+      state: the controller state.
+      measurement: the state estimate.
+      command: (3,) reference (vx, vy, wz) [m/s, m/s, rad/s], local frame.
+
+    Returns:
+      The state with new forces, footholds, prediction and warm start.
+    """
+    timing = params.timing
+    q, v = jnp.asarray(measurement.q), jnp.asarray(measurement.v)
+    command = jnp.asarray(command, q.dtype)
+    iface = _interface(params, q, v)
+    velocity = jnp.concatenate([iface.velocity_local, iface.angular_velocity_local])
+    velocity_ref = _velocity_ref(command)
+    plan = footsteps.footstep_plan(
+        state.gait.gait,
+        iface.feet_local,
+        params.robot.shoulders,
+        velocity,
+        velocity_ref,
+        params.footsteps,
+        timing,
+        params.robot.height,
+    )
+    footholds, contacts = footsteps.plan_per_step(plan, timing.horizon)
+    x0 = reference.initial_state(iface.com_local, iface.rpy_local, iface.velocity_local, iface.angular_velocity_local)
+    x_ref = reference.reference_state(iface.com_local, velocity_ref, params.robot.height, timing)
+    problem = centroidal.make_problem(
+        x0,
+        x_ref,
+        footholds,
+        contacts,
+        params.robot.mass,
+        params.robot.inertia,
+        timing.dt_mpc,
+        rotation=iface.oMl.rotation,
+    )
+    result = centroidal.solve(problem, params.mpc, state.solution)
+    next_local = footsteps.next_footholds(plan, iface.feet_local)
+    return state.replace(
+        solution=centroidal.shift_solution(result.solution, timing.horizon),
+        forces=result.f0_world,
+        footholds=frames.transform_points(iface.oMl, next_local),
+        prediction=result.trajectory,
+        prediction_world=frames.transform_points(iface.oMl, result.trajectory[:, :3]),
+        mpc_status=result.status.astype(jnp.int32),
+        mpc_iterations=result.iterations.astype(jnp.int32),
+    )
+
+
+def control_step(params: Params, state: ControllerState, measurement: Measurement, command):
+    """One control step: swing trajectories and whole-body control (sections 4, 10).
+
+    Uses the forces and footholds of the latest :func:`mpc_update`; rolls the
+    gait (eq. 19) when this step ends an MPC step.
+
+    Returns:
+      ``(torques (12,), state, diagnostics)``.
+    """
+    timing = params.timing
+    q, v = jnp.asarray(measurement.q), jnp.asarray(measurement.v)
+    _, feet = rbd.frame_placement(params.model, q, FOOT_FRAMES)
+    k = state.tick % timing.k_mpc
+    phase = gaits.phase_timing(state.gait, timing, k * timing.dt)
+    stance = phase.contact == 1
+    z_offset = frames.lowest_foot_height(feet, stance)
+    swing_state, swing_cmd = swing.swing_step(
+        state.swing,
+        feet,
+        state.footholds,
+        ~stance,
+        phase.elapsed,
+        phase.duration,
+        z_offset,
+        params.swing,
+        timing.dt,
+    )
+    touching_down = stance & (state.contacts == 0)
+    anchors = jnp.where((touching_down | ~stance)[:, None], feet, state.anchors)
+    cmd = wbc.Command(
+        contacts=phase.contact.astype(q.dtype),
+        forces=jnp.where(stance[:, None], state.forces, 0.0),
+        contact_positions=anchors,
+        foot_positions=swing_cmd.position,
+        foot_velocities=swing_cmd.velocity,
+        foot_accelerations=swing_cmd.acceleration,
+    )
+    out = wbc.control(params.model, params.wbc, q, v, cmd, params.robot.q0[7:])
+    tick = state.tick + 1
+    rolled = gaits.roll(state.gait, timing)
+    end_of_step = tick % timing.k_mpc == 0
+    gait_state = jax.tree_util.tree_map(lambda a, b: jnp.where(end_of_step, a, b), rolled, state.gait)
+    new_state = state.replace(
+        tick=tick,
+        gait=gait_state,
+        swing=swing_state,
+        anchors=anchors,
+        contacts=phase.contact,
+    )
+    diag = Diagnostics(
+        contacts=phase.contact,
+        forces=cmd.forces,
+        wbc_forces=out.forces,
+        footholds=state.footholds,
+        swing_target=swing_cmd.position,
+        feet=feet,
+        prediction_world=state.prediction_world,
+        mpc_status=state.mpc_status,
+        mpc_iterations=state.mpc_iterations,
+        wbc_qp_status=out.qp_status,
+        safety=out.safety,
+        safety_reasons=out.safety_reasons,
+    )
+    return out.torques, new_state, diag
+
+
+def controller_step(params: Params, state: ControllerState, measurement: Measurement, command):
+    """One control step, with the MPC every ``k_mpc`` steps.
+
+    The pure ``controller_step(params, ctrl_state, measurement, command)`` of
+    the controller: for a single robot (or robots on different schedules).
+
+    Returns:
+      ``(torques (12,), state, diagnostics)``.
+    """
+    state = jax.lax.cond(
+        state.tick % params.timing.k_mpc == 0,
+        lambda s: mpc_update(params, s, measurement, command),
+        lambda s: s,
+        state,
+    )
+    return control_step(params, state, measurement, command)

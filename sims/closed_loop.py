@@ -1,0 +1,222 @@
+"""Closed-loop walking on MJX: the controller of :mod:`jaxmpc.controller` on Solo12.
+
+State estimation is perfect (seed section 1): the controller is handed the
+simulator's state, converted once to jaxmpc's convention. Robots of a batch
+share the schedule, so the rollout is an outer ``scan`` over MPC steps (one
+MPC solve each) around an inner ``scan`` over the ``k_mpc`` control steps
+(whole-body control and physics): no robot pays an MPC solve at a control
+step without one. Per-step signals are reduced inside the inner scan (means,
+peaks, energy) and the trace is kept at the MPC rate, so memory grows with
+the number of MPC steps, not control steps.
+
+Public names:
+  measure(data)                              section 1: MJX state -> Measurement.
+  FALL_HEIGHT, FALL_TILT                     the fall detector's thresholds.
+  Setup, make_setup(...)                     model, parameters and initial states.
+  simulate(setup, params, commands, gaits, n_mpc_steps)   the batched rollout.
+  metrics(trace, commands_window, ...)       per-robot tracking error, falls, ...
+"""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from mujoco import mjx
+
+from jaxmpc import centroidal, controller, frames, gait as gaits, joystick, rbd
+from jaxmpc.params import Params
+from jaxmpc.pytree import pytree_dataclass, static_field
+from sims import rollout as ro
+from sims import solo12
+
+__all__ = ["FALL_HEIGHT", "FALL_TILT", "measure", "Setup", "make_setup", "simulate", "metrics"]
+
+FALL_HEIGHT = 0.10
+"""A robot has fallen when its base is lower than this [m] above the ground..."""
+FALL_TILT = 1.0
+"""...or its roll or pitch exceeds this [rad], or its state is not finite."""
+
+
+def measure(data: mjx.Data) -> controller.Measurement:
+    """Perfect state estimation (seed section 1) from one robot's ``mjx.Data``."""
+    q, v = rbd.from_mujoco(data.qpos, data.qvel)
+    return controller.Measurement(q=q, v=v)
+
+
+@pytree_dataclass
+class Setup:
+    """What a batch of rollouts shares: the MJX model and the start state.
+
+    Attributes:
+      mjx_model: the Solo12 ``mjx.Model``.
+      data: one robot's initial ``mjx.Data`` (standing keyframe).
+      timestep: physics step [s] (static).
+    """
+
+    mjx_model: object
+    data: object
+    timestep: float = static_field(0.001)
+
+
+def make_setup(params: Params, friction: float = 1.0, **model_kwargs) -> Setup:
+    """The Solo12 MJX model at the controller's control period, standing.
+
+    Args:
+      params: controller parameters (their ``timing.dt`` is the physics step).
+      friction: foot/ground friction coefficient.
+      **model_kwargs: more :func:`sims.solo12.build_model` arguments.
+    """
+    model = solo12.build_model(friction=friction, timestep=params.timing.dt, **model_kwargs)
+    mjx_model = ro.put_model(model)
+    return Setup(mjx_model=mjx_model, data=ro.initial_data(model, mjx_model, model.key_qpos[0]), timestep=params.timing.dt)
+
+
+def _fallen(q):
+    rpy = frames.rotation_to_rpy(frames.quaternion_to_rotation(q[3:7]))
+    tilted = jnp.any(jnp.abs(rpy[:2]) > FALL_TILT)
+    return tilted | (q[2] < FALL_HEIGHT) | ~jnp.all(jnp.isfinite(q))
+
+
+def _local_velocity(q, v):
+    """(vx, vy, wz) of the base in the yaw (local) frame."""
+    rot = frames.quaternion_to_rotation(q[3:7])
+    lin = rot @ v[:3]
+    ang = rot @ v[3:6]
+    yaw = frames.rotation_to_rpy(rot)[2]
+    c, s = jnp.cos(yaw), jnp.sin(yaw)
+    return jnp.stack([c * lin[0] + s * lin[1], -s * lin[0] + c * lin[1], ang[2]])
+
+
+def simulate(setup: Setup, params: Params, profiles: joystick.Profile, gait: gaits.Gait, n_mpc_steps: int,
+             params_axes=None):
+    """Batched closed-loop rollout of the walking controller on MJX.
+
+    Args:
+      setup: shared model and initial state (:func:`make_setup`).
+      params: controller parameters; batched along their leading axis where
+        ``params_axes`` says (a pytree of 0/None like ``params``), else shared.
+      profiles: velocity profiles with a leading robot axis (one per robot).
+      gait: gaits with a leading robot axis (e.g. ``jaxmpc.gait.library_gait``
+        stacked), or one gait for all (no batch axis).
+      n_mpc_steps: MPC steps to simulate (static); the duration is
+        ``n_mpc_steps * dt_mpc``.
+      params_axes: vmap axes of ``params`` (``None``: shared by every robot).
+
+    Returns:
+      ``(final_data, trace)``; ``trace`` has a leading robot axis and one
+      entry per MPC step: ``t``, ``q``, ``v``, ``tau``, ``command``, ``feet``,
+      ``contact``, ``forces``, ``footsteps``, ``swing_target``,
+      ``mpc_prediction``, ``qp_iterations``, ``qp_status``, ``height`` (CoM
+      height above the lowest foot centre at the step's end [m]), and the step's
+      reductions ``velocity`` (mean local (vx, vy, wz)), ``tau_peak`` (max |tau|), ``energy``
+      (sum of |tau . qd| dt [J]), ``safety_steps`` (control steps under the
+      safety controller), ``fallen`` (latched).
+    """
+    if n_mpc_steps < 1:
+        raise ValueError(f"n_mpc_steps must be at least 1, got {n_mpc_steps}")
+    timing = params.timing
+    k_mpc = timing.k_mpc
+    gait_axes = 0 if gait.durations.ndim == 2 else None
+
+    def one_robot(p, profile, g):
+        data = setup.data
+        state = controller.init_state(p, measure(data), g)
+
+        def period(carry, i):
+            state, data, fallen = carry
+            t0 = i * timing.dt_mpc
+            cmd = joystick.command(profile, t0).astype(data.qpos.dtype)
+            state = controller.mpc_update(p, state, measure(data), cmd)
+
+            def control(carry, _):
+                state, data, acc = carry
+                meas = measure(data)
+                tau, state, diag = controller.control_step(p, state, meas, cmd)
+                data = mjx.step(setup.mjx_model, data.replace(ctrl=tau))
+                vel = _local_velocity(meas.q, meas.v)
+                acc = dict(
+                    velocity=acc["velocity"] + vel / k_mpc,
+                    tau_peak=jnp.maximum(acc["tau_peak"], jnp.max(jnp.abs(tau))),
+                    energy=acc["energy"] + jnp.sum(jnp.abs(tau * meas.v[6:])) * setup.timestep,
+                    safety_steps=acc["safety_steps"] + diag.safety.astype(jnp.int32),
+                )
+                return (state, data, acc), (tau, diag)
+
+            zero = jnp.zeros((), data.qpos.dtype)
+            acc0 = dict(velocity=jnp.zeros(3, zero.dtype), tau_peak=zero, energy=zero,
+                        safety_steps=jnp.zeros((), jnp.int32))
+            (state, data, acc), (taus, diags) = jax.lax.scan(control, (state, data, acc0), None, length=k_mpc)
+            meas = measure(data)
+            fallen = fallen | _fallen(meas.q)
+            last = jax.tree_util.tree_map(lambda x: x[-1], diags)
+            record = dict(
+                q=meas.q,
+                v=meas.v,
+                tau=taus[-1],
+                command=cmd,
+                feet=last.feet,
+                contact=last.contacts,
+                forces=last.forces,
+                footsteps=last.footholds,
+                swing_target=last.swing_target,
+                mpc_prediction=last.prediction_world,
+                qp_iterations=last.mpc_iterations,
+                qp_status=last.mpc_status,
+                height=rbd.center_of_mass(p.model, meas.q)[2] - jnp.min(last.feet[:, 2]),
+                fallen=fallen,
+                **acc,
+            )
+            return (state, data, fallen), record
+
+        (state, data, _), trace = jax.lax.scan(
+            jax.checkpoint(period), (state, data, jnp.zeros((), bool)), jnp.arange(n_mpc_steps)
+        )
+        return data, trace
+
+    final, trace = jax.vmap(one_robot, in_axes=(params_axes, 0, gait_axes))(params, profiles, gait)
+    trace["t"] = (jnp.arange(1, n_mpc_steps + 1) * timing.dt_mpc).astype(final.qpos.dtype)
+    return final, trace
+
+
+def metrics(trace, height_ref, window=None) -> dict:
+    """Per-robot figures of a rollout trace (NumPy arrays, leading robot axis).
+
+    Args:
+      trace: what :func:`simulate` returns (on the host or the device).
+      height_ref: reference CoM height h [m] (``params.robot.height``).
+      window: (t_start, t_end) [s] over which tracking errors are averaged
+        (default: the second half of the run).
+
+    Returns:
+      dict of (robots,) arrays: ``vx_error``, ``vy_error``, ``wz_error`` (mean
+      absolute tracking errors [m/s, m/s, rad/s]), ``height_error`` (mean
+      absolute CoM height error against h [m]),
+      ``fallen``, ``fall_time`` [s] (inf if never), ``qp_failures`` (MPC steps
+      whose QP was not solved), ``tau_peak`` [N m], ``energy`` [J],
+      ``safety_steps``.
+    """
+    t = np.asarray(trace["t"])
+    if window is None:
+        window = (t[-1] / 2, t[-1])
+    sel = (t > window[0] - 1e-9) & (t <= window[1] + 1e-9)
+    if not sel.any():
+        raise ValueError(f"window {window} contains no recorded step (t from {t[0]} to {t[-1]})")
+    vel = np.asarray(trace["velocity"])[:, sel]
+    cmd = np.asarray(trace["command"])[:, sel]
+    err = np.abs(vel - cmd).mean(axis=1)
+    height = np.asarray(trace["height"])
+    fallen = np.asarray(trace["fallen"])
+    fall_index = np.where(fallen.any(axis=1), fallen.argmax(axis=1), -1)
+
+    status = np.asarray(trace["qp_status"])
+    return dict(
+        vx_error=err[:, 0],
+        vy_error=err[:, 1],
+        wz_error=err[:, 2],
+        height_error=np.abs(height[:, sel] - float(height_ref)).mean(axis=1),
+        fallen=fallen[:, -1],
+        fall_time=np.where(fall_index >= 0, t[np.maximum(fall_index, 0)], np.inf),
+        qp_failures=(status != centroidal.STATUS_SOLVED).sum(axis=1),
+        tau_peak=np.asarray(trace["tau_peak"]).max(axis=1),
+        energy=np.asarray(trace["energy"]).sum(axis=1),
+        safety_steps=np.asarray(trace["safety_steps"]).sum(axis=1),
+    )
