@@ -12,8 +12,9 @@ the number of MPC steps, not control steps.
 Public names:
   measure(data)                              section 1: MJX state -> Measurement.
   FALL_HEIGHT, FALL_TILT                     the fall detector's thresholds.
-  Setup, make_setup(...)                     model, parameters and initial states.
-  simulate(setup, params, commands, gaits, n_mpc_steps)   the batched rollout.
+  Setup, make_setup(...)                     the MJX model and the standing start.
+  LoopState, init(...), run(...)             a batch of closed loops, advanced in segments.
+  simulate(setup, params, profiles, gait, n_mpc_steps)    init then run.
   metrics(trace, commands_window, ...)       per-robot tracking error, falls, ...
 """
 
@@ -28,7 +29,7 @@ from jaxmpc.pytree import pytree_dataclass, static_field
 from sims import rollout as ro
 from sims import solo12
 
-__all__ = ["FALL_HEIGHT", "FALL_TILT", "measure", "Setup", "make_setup", "simulate", "metrics"]
+__all__ = ["FALL_HEIGHT", "FALL_TILT", "measure", "Setup", "make_setup", "LoopState", "init", "run", "simulate", "metrics"]
 
 FALL_HEIGHT = 0.10
 """A robot has fallen when its base is lower than this [m] above the ground..."""
@@ -86,55 +87,98 @@ def _local_velocity(q, v):
     return jnp.stack([c * lin[0] + s * lin[1], -s * lin[0] + c * lin[1], ang[2]])
 
 
-def simulate(setup: Setup, params: Params, profiles: joystick.Profile, gait: gaits.Gait, n_mpc_steps: int,
-             params_axes=None):
-    """Batched closed-loop rollout of the walking controller on MJX.
+@pytree_dataclass
+class LoopState:
+    """One robot's closed loop between two calls of :func:`run`.
+
+    Attributes:
+      controller: the controller state.
+      data: the simulator state.
+      fallen: () latched fall flag.
+      step: () MPC steps simulated so far.
+    """
+
+    controller: controller.ControllerState
+    data: object
+    fallen: jnp.ndarray
+    step: jnp.ndarray
+
+
+def _axes(gait):
+    return 0 if gait.durations.ndim == 2 else None
+
+
+def init(setup: Setup, params: Params, gait: gaits.Gait, n_robots: int, params_axes=None) -> LoopState:
+    """The batch of ``n_robots`` closed loops at the standing start.
 
     Args:
       setup: shared model and initial state (:func:`make_setup`).
-      params: controller parameters; batched along their leading axis where
-        ``params_axes`` says (a pytree of 0/None like ``params``), else shared.
-      profiles: velocity profiles with a leading robot axis (one per robot).
-      gait: gaits with a leading robot axis (e.g. ``jaxmpc.gait.library_gait``
-        stacked), or one gait for all (no batch axis).
-      n_mpc_steps: MPC steps to simulate (static); the duration is
-        ``n_mpc_steps * dt_mpc``.
-      params_axes: vmap axes of ``params`` (``None``: shared by every robot).
+      params: controller parameters, batched where ``params_axes`` says.
+      gait: one gait for all robots, or one per robot (leading axis).
+      n_robots: batch size.
+      params_axes: vmap axes of ``params`` (``None``: shared).
+    """
+    if n_robots < 1:
+        raise ValueError(f"n_robots must be at least 1, got {n_robots}")
+    data = ro.stack(setup.data, n_robots)
+
+    def one(p, g, d):
+        return LoopState(
+            controller=controller.init_state(p, measure(d), g),
+            data=d,
+            fallen=jnp.zeros((), bool),
+            step=jnp.zeros((), jnp.int32),
+        )
+
+    return jax.vmap(one, in_axes=(params_axes, _axes(gait), 0))(params, gait, data)
+
+
+def run(setup: Setup, params: Params, profiles: joystick.Profile, state: LoopState, n_mpc_steps: int,
+        params_axes=None):
+    """Continue a batch of closed loops for ``n_mpc_steps`` MPC steps.
+
+    Each MPC step is one MPC solve (:func:`jaxmpc.controller.mpc_update`)
+    followed by ``k_mpc`` control steps of whole-body control and MJX physics;
+    it is ``jax.checkpoint``-ed, so reverse-mode memory grows with the number
+    of MPC steps, not control steps.
+
+    Args:
+      setup: shared model (:func:`make_setup`).
+      params: controller parameters, batched where ``params_axes`` says.
+      profiles: velocity profiles, one per robot (leading axis).
+      state: the batch of loops (:func:`init` or a previous :func:`run`).
+      n_mpc_steps: MPC steps to simulate (static).
+      params_axes: vmap axes of ``params`` (``None``: shared).
 
     Returns:
-      ``(final_data, trace)``; ``trace`` has a leading robot axis and one
-      entry per MPC step: ``t``, ``q``, ``v``, ``tau``, ``command``, ``feet``,
-      ``contact``, ``forces``, ``footsteps``, ``swing_target``,
-      ``mpc_prediction``, ``qp_iterations``, ``qp_status``, ``height`` (CoM
-      height above the lowest foot centre at the step's end [m]), and the step's
-      reductions ``velocity`` (mean local (vx, vy, wz)), ``tau_peak`` (max |tau|), ``energy``
-      (sum of |tau . qd| dt [J]), ``safety_steps`` (control steps under the
-      safety controller), ``fallen`` (latched).
+      ``(state, trace)``; ``trace`` has a leading robot axis and one entry
+      per MPC step: ``t`` (time at the step's end [s], shared: shape (T,)),
+      ``q``, ``v``, ``tau``, ``command``, ``feet``, ``contact``, ``forces``,
+      ``footsteps``, ``swing_target``, ``mpc_prediction``, ``qp_iterations``,
+      ``qp_status``, ``height`` (CoM height above the lowest foot centre at
+      the step's end [m]), ``fallen`` (latched), and the step's reductions
+      ``velocity`` (mean local (vx, vy, wz)), ``tau_peak`` (max |tau|),
+      ``energy`` (sum of |tau . qd| dt [J]) and ``safety_steps`` (control
+      steps under the safety controller).
     """
     if n_mpc_steps < 1:
         raise ValueError(f"n_mpc_steps must be at least 1, got {n_mpc_steps}")
     timing = params.timing
     k_mpc = timing.k_mpc
-    gait_axes = 0 if gait.durations.ndim == 2 else None
 
-    def one_robot(p, profile, g):
-        data = setup.data
-        state = controller.init_state(p, measure(data), g)
-
-        def period(carry, i):
-            state, data, fallen = carry
-            t0 = i * timing.dt_mpc
-            cmd = joystick.command(profile, t0).astype(data.qpos.dtype)
-            state = controller.mpc_update(p, state, measure(data), cmd)
+    def one_robot(p, profile, loop):
+        def period(loop, _):
+            data = loop.data
+            cmd = joystick.command(profile, loop.step * timing.dt_mpc).astype(data.qpos.dtype)
+            state = controller.mpc_update(p, loop.controller, measure(data), cmd)
 
             def control(carry, _):
                 state, data, acc = carry
                 meas = measure(data)
                 tau, state, diag = controller.control_step(p, state, meas, cmd)
                 data = mjx.step(setup.mjx_model, data.replace(ctrl=tau))
-                vel = _local_velocity(meas.q, meas.v)
                 acc = dict(
-                    velocity=acc["velocity"] + vel / k_mpc,
+                    velocity=acc["velocity"] + _local_velocity(meas.q, meas.v) / k_mpc,
                     tau_peak=jnp.maximum(acc["tau_peak"], jnp.max(jnp.abs(tau))),
                     energy=acc["energy"] + jnp.sum(jnp.abs(tau * meas.v[6:])) * setup.timestep,
                     safety_steps=acc["safety_steps"] + diag.safety.astype(jnp.int32),
@@ -146,9 +190,11 @@ def simulate(setup: Setup, params: Params, profiles: joystick.Profile, gait: gai
                         safety_steps=jnp.zeros((), jnp.int32))
             (state, data, acc), (taus, diags) = jax.lax.scan(control, (state, data, acc0), None, length=k_mpc)
             meas = measure(data)
-            fallen = fallen | _fallen(meas.q)
+            fallen = loop.fallen | _fallen(meas.q)
             last = jax.tree_util.tree_map(lambda x: x[-1], diags)
+            step = loop.step + 1
             record = dict(
+                t=(step * timing.dt_mpc).astype(zero.dtype),
                 q=meas.q,
                 v=meas.v,
                 tau=taus[-1],
@@ -165,16 +211,25 @@ def simulate(setup: Setup, params: Params, profiles: joystick.Profile, gait: gai
                 fallen=fallen,
                 **acc,
             )
-            return (state, data, fallen), record
+            return LoopState(controller=state, data=data, fallen=fallen, step=step), record
 
-        (state, data, _), trace = jax.lax.scan(
-            jax.checkpoint(period), (state, data, jnp.zeros((), bool)), jnp.arange(n_mpc_steps)
-        )
-        return data, trace
+        return jax.lax.scan(jax.checkpoint(period), loop, None, length=n_mpc_steps)
 
-    final, trace = jax.vmap(one_robot, in_axes=(params_axes, 0, gait_axes))(params, profiles, gait)
-    trace["t"] = (jnp.arange(1, n_mpc_steps + 1) * timing.dt_mpc).astype(final.qpos.dtype)
-    return final, trace
+    state, trace = jax.vmap(one_robot, in_axes=(params_axes, 0, 0))(params, profiles, state)
+    trace["t"] = trace["t"][0]
+    return state, trace
+
+
+def simulate(setup: Setup, params: Params, profiles: joystick.Profile, gait: gaits.Gait, n_mpc_steps: int,
+             params_axes=None):
+    """:func:`init` then :func:`run`: ``n_mpc_steps`` MPC steps from the standing start.
+
+    Returns:
+      ``(state, trace)`` as :func:`run`.
+    """
+    n_robots = jax.tree_util.tree_leaves(profiles)[0].shape[0]
+    state = init(setup, params, gait, n_robots, params_axes)
+    return run(setup, params, profiles, state, n_mpc_steps, params_axes)
 
 
 def metrics(trace, height_ref, window=None) -> dict:
