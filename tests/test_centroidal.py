@@ -15,7 +15,7 @@ import jax.numpy as jnp
 
 from jaxmpc import assets
 from jaxmpc import centroidal as C
-from jaxmpc.params import FOOT_FRAMES, STANDING_JOINTS, MPCParams
+from jaxmpc.params import FOOT_FRAMES, STANDING_JOINTS, FootstepParams, MPCParams, Params, RobotConstants, Timing
 
 DT = 0.02
 N = 16
@@ -469,9 +469,18 @@ def test_warm_start_from_the_solution_converges_at_once(batch):
 
 
 def test_sample_problems_are_walking_trots_the_solver_handles(robot):
-    from jaxmpc.params import default_params
-
-    params = default_params(jnp.float64)
+    shoulders = robot["feet"].T.copy()
+    shoulders[2] = 0.0
+    constants = RobotConstants(
+        mass=jnp.asarray(robot["mass"]),
+        inertia=jnp.asarray(robot["inertia"]),
+        shoulders=jnp.asarray(shoulders),
+        height=jnp.asarray(robot["height"]),
+        q0=jnp.zeros(19),
+    )
+    params = Params(
+        timing=Timing(), footsteps=FootstepParams(), swing=None, mpc=None, wbc=None, robot=constants, model=None
+    )
     problems = C.sample_problems(jax.random.PRNGKey(0), BATCH, params)
     assert problems.x_ref.shape == (BATCH, N, 12) and problems.footholds.shape == (BATCH, N, 4, 3)
     n_stance = np.asarray(problems.contacts).sum(-1)
@@ -479,10 +488,10 @@ def test_sample_problems_are_walking_trots_the_solver_handles(robot):
     assert len({tuple(c) for c in np.asarray(problems.contacts)[:, 0]}) > 1
     yaw_rates = np.asarray(problems.x_ref[:, 0, 11])
     assert np.all(np.abs(yaw_rates) <= 0.5) and np.ptp(yaw_rates) > 0.1
-    np.testing.assert_allclose(np.asarray(problems.x_ref[:, :, 6:8]).__abs__().max(), 0.5, rtol=1e-6)
+    np.testing.assert_allclose(np.linalg.norm(np.asarray(problems.x_ref[..., 6:8]), axis=-1), 0.5, rtol=1e-12)
     r = solve8(problems, batched_params(np.full(BATCH, 0.9), np.full(BATCH, 25.0)), jax.vmap(C.initial_solution)(problems))
     assert np.all(np.asarray(r.status) == C.STATUS_SOLVED)
-    assert np.max(np.abs(np.asarray(r.trajectory[..., 2]) - float(params.robot.height))) < 0.02
+    assert np.max(np.abs(np.asarray(r.trajectory[..., 2]) - robot["height"])) < 0.02
 
 
 def test_gradient_through_solve_matches_finite_differences(batch):
