@@ -2,6 +2,7 @@
 
 Subcommands:
   walk    the main job: N robots on MJX follow a velocity profile.
+  view    open a rerun recording.
   bench   benchmarks (``jaxmpc bench --help`` lists them).
 
 Every subcommand that prints figures takes ``--json PATH`` and writes the same
@@ -19,7 +20,9 @@ import numpy as np
 
 __all__ = ["main", "build_parser"]
 
-BENCHMARKS = {}
+BENCHMARKS = {
+    "rbd": "jaxmpc.benchmarks.rbd",
+}
 """``jaxmpc bench NAME`` -> the module that implements it."""
 
 
@@ -62,8 +65,8 @@ def _choice(names, what):
 def _walk_arguments(p):
     from jaxmpc import gait, joystick
 
-    p.add_argument("--robots", type=positive_int, default=8, help="number of robots simulated in parallel (default 8)")
-    p.add_argument("--duration", type=positive_float, default=2.0, help="simulated time [s] (default 2.0)")
+    p.add_argument("--robots", type=positive_int, default=4, help="number of robots simulated in parallel (default 4)")
+    p.add_argument("--duration", type=positive_float, default=5.0, help="simulated time [s] (default 5.0)")
     p.add_argument(
         "--gait",
         type=_choice(gait.GAIT_NAMES, "gait"),
@@ -73,10 +76,14 @@ def _walk_arguments(p):
     p.add_argument(
         "--profile",
         type=_choice(tuple(joystick.PROFILES), "profile"),
-        default="stand",
-        help=f"velocity profile: {', '.join(joystick.PROFILES)} (default stand)",
+        default="forward",
+        help=f"velocity profile: {', '.join(joystick.PROFILES)} (default forward: ramp to 0.5 m/s)",
     )
     p.add_argument("--friction", type=positive_float, default=1.0, help="foot/ground friction coefficient (default 1.0)")
+    p.add_argument("--plot", metavar="PATH", default="out/walk_velocity.png",
+                   help="velocity-tracking plot (PNG) (default out/walk_velocity.png; '' for none)")
+    p.add_argument("--rrd", metavar="PATH", help="also write a rerun recording of the first robots (at most 4)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--json", metavar="PATH", help="also write the printed figures as JSON to PATH")
 
 
@@ -87,6 +94,9 @@ def build_parser():
 
     walk = sub.add_parser("walk", help="the main job: robots follow a velocity profile on MJX")
     _walk_arguments(walk)
+
+    view = sub.add_parser("view", help="open a rerun recording (.rrd) in the rerun viewer")
+    view.add_argument("path", help="the .rrd file")
 
     bench = sub.add_parser("bench", help="benchmarks: " + ", ".join(BENCHMARKS))
     bench_sub = bench.add_subparsers(dest="benchmark", required=True, parser_class=_Parser)
@@ -106,32 +116,85 @@ def _write_json(path, figures):
             json.dump(figures, f, indent=2, default=float)
 
 
+def _summary(result):
+    """The figures ``jaxmpc walk`` prints: batch means and worst cases."""
+    m = result["metrics"]
+    return dict(
+        robots=result["robots"],
+        sim_seconds=round(result["sim_seconds"], 3),
+        vx_error_mean=float(m["vx_error"].mean()),
+        vy_error_mean=float(m["vy_error"].mean()),
+        wz_error_mean=float(m["wz_error"].mean()),
+        height_error_mean=float(m["height_error"].mean()),
+        height_error_max=float(m["height_error"].max()),
+        falls=int(m["fallen"].sum()),
+        qp_failures=int(m["qp_failures"].sum()),
+        safety_steps=int(m["safety_steps"].sum()),
+        tau_peak=float(m["tau_peak"].max()),
+        compile_seconds=round(result["compile_seconds"], 2),
+        wall_seconds=round(result["wall_seconds"], 2),
+        real_time_factor=round(result["real_time_factor"], 3),
+    )
+
+
+_WALK_ROWS = (
+    ("robots", "robots", "{}"),
+    ("simulated seconds", "sim_seconds", "{:.2f}"),
+    ("vx error [m/s]", "vx_error_mean", "{:.4f}"),
+    ("vy error [m/s]", "vy_error_mean", "{:.4f}"),
+    ("wz error [rad/s]", "wz_error_mean", "{:.4f}"),
+    ("height error [m]", "height_error_mean", "{:.4f}"),
+    ("height error max [m]", "height_error_max", "{:.4f}"),
+    ("falls", "falls", "{}"),
+    ("QP failures (MPC)", "qp_failures", "{}"),
+    ("safety steps", "safety_steps", "{}"),
+    ("peak torque [N m]", "tau_peak", "{:.3f}"),
+    ("compile time [s]", "compile_seconds", "{:.1f}"),
+    ("wall time [s]", "wall_seconds", "{:.1f}"),
+    ("real-time factor", "real_time_factor", "{:.3f}"),
+)
+
+
 def _walk(args):
+    from jaxmpc import plotting
     from sims import scenarios
 
-    result = scenarios.standing(n_robots=args.robots, duration=args.duration, friction=args.friction)
-    z = result["final_base_height"]
-    figures = dict(
-        scenario="standing (joint PD)",
-        robots=result["robots"],
-        sim_seconds=result["sim_seconds"],
-        compile_seconds=round(result["compile_seconds"], 3),
-        wall_seconds=round(result["wall_seconds"], 3),
-        real_time_factor=round(result["real_time_factor"], 2),
-        final_base_height_min=float(z.min()),
-        final_base_height_max=float(z.max()),
-        finite=result["finite"],
+    result = scenarios.walk(
+        n_robots=args.robots,
+        duration=args.duration,
+        gait=args.gait,
+        profile=args.profile,
+        friction=args.friction,
+        progress=not args.no_progress,
     )
-    print(f"scenario           {figures['scenario']}")
-    print(f"robots             {figures['robots']}")
-    print(f"simulated seconds  {figures['sim_seconds']:.3f}")
-    print(f"compile time [s]   {figures['compile_seconds']:.2f}")
-    print(f"wall time [s]      {figures['wall_seconds']:.2f}")
-    print(f"real-time factor   {figures['real_time_factor']:.1f}")
-    print(f"final base height  {figures['final_base_height_min']:.4f} .. {figures['final_base_height_max']:.4f} m")
-    print(f"all states finite  {figures['finite']}")
+    figures = dict(gait=args.gait, profile=args.profile, **_summary(result))
+    print(f"gait {args.gait}, profile {args.profile} (errors: mean over robots of the mean absolute error "
+          f"over the second half)")
+    for label, key, fmt in _WALK_ROWS:
+        print(f"  {label:<22} {fmt.format(figures[key])}")
+    if args.plot:
+        from jaxmpc.params import robot_constants
+
+        plotting.velocity_tracking(result["trace"], args.plot, height_ref=robot_constants().height)
+        print(f"  velocity plot          {args.plot}")
+    if args.rrd:
+        from jaxmpc import viz
+
+        viz.log_rollout(result["trace"], args.rrd, robots=list(range(min(args.robots, 4))))
+        print(f"  rerun recording        {args.rrd}")
     _write_json(args.json, figures)
-    return 0 if result["finite"] else 1
+    return 0
+
+
+def _view(args):
+    from jaxmpc import viz
+
+    try:
+        viz.view(args.path)
+    except RuntimeError as e:
+        print(f"jaxmpc view: {e}", file=sys.stderr)
+        return 1
+    return 0
 
 
 def _bench(args):
@@ -148,6 +211,8 @@ def main(argv=None):
     try:
         if args.command == "walk":
             return _walk(args)
+        if args.command == "view":
+            return _view(args)
         return _bench(args)
     except ValueError as e:
         print(f"jaxmpc {args.command}: error: {e}", file=sys.stderr)

@@ -42,7 +42,8 @@ A joint-space safety layer (as the original's) replaces the torques by a
 joint damping controller ``tau = -kd v_j`` when the state, the references or
 the torques are not finite, when ``|q_j|`` exceeds ``safety_q_limit`` (per
 leg joint) or ``|v_j|`` exceeds ``safety_v_limit``, when two or more torques
-saturate, or when the QP was not solved; ``Output.safety`` says so and
+saturate (exceed the torque bound, which the QP itself enforces: a torque at
+the bound is not saturation), or when the QP was not solved; ``Output.safety`` says so and
 ``Output.safety_reasons`` says why (``SAFETY_*`` bits). Non-finite inputs are
 replaced (double ``where``) before the QP, so that robot's QP is well posed
 and no NaN reaches the other robots of a batch or any gradient.
@@ -65,7 +66,11 @@ from jaxmpc.pytree import pytree_dataclass
 from jaxmpc.qp import linalg
 from jaxmpc.qp import status as qp_status
 
+SATURATION_TOLERANCE = 1e-3
+"""Relative excess over the torque limit that counts a torque as saturated."""
+
 __all__ = [
+    "SATURATION_TOLERANCE",
     "N_VARIABLES",
     "N_ROWS",
     "CONTACT_ROWS",
@@ -173,7 +178,8 @@ class Output:
         feet).
       qp_status: the ADMM solver's status code (:mod:`jaxmpc.qp`).
       polished: whether the polished (exact active-set) solution was kept.
-      saturated: (12,) torques at or beyond the torque limit.
+      saturated: (12,) QP torques beyond the torque limit (by more than
+        ``SATURATION_TOLERANCE``, relative).
       safety: whether the damping controller took over.
       safety_reasons: OR of the ``SAFETY_*`` bits that triggered it.
     """
@@ -486,9 +492,10 @@ def control(model, params: WBCParams, q, v, command: Command, q_posture, **qp_se
     y = jnp.where(polished, y_pol, result.y)
     dv, f, tau = decode(problem, z)
 
-    lower, upper = _active_set(problem, z, y)
-    at_bound = (lower | upper)[TORQUE_ROWS]
-    saturated = at_bound | (jnp.abs(tau) > params.torque_limit)
+    # A torque at its bound is an active constraint the QP respects; what the
+    # original's saturation check guarded against (torques the motors cannot
+    # give) shows here as the QP's torques beyond the bound.
+    saturated = jnp.abs(tau) > params.torque_limit * (1.0 + SATURATION_TOLERANCE)
     solved = polished | (result.status == qp_status.SOLVED)
     reasons = safety_reasons(params, q, v, finite, tau, saturated, solved)
     safety = reasons != 0

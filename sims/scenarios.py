@@ -3,6 +3,8 @@
 Public functions:
   standing(n_robots, duration, ...)   N robots hold the standing pose on MJX
                                       under a joint PD.
+  walk(n_robots, duration, gait, profile, ...)
+                                      N robots walk under the controller.
 """
 
 import time
@@ -10,12 +12,16 @@ import time
 import jax
 import jax.numpy as jnp
 import numpy as np
+import tqdm
 
-from jaxmpc.params import STANDING_JOINTS, JointPDParams
+from jaxmpc import gait as gaits
+from jaxmpc import joystick
+from jaxmpc.params import STANDING_JOINTS, JointPDParams, Params, default_params
+from sims import closed_loop
 from sims import rollout as ro
 from sims import solo12
 
-__all__ = ["standing"]
+__all__ = ["standing", "walk"]
 
 
 def standing(n_robots: int = 8, duration: float = 2.0, friction: float = 1.0, pd: JointPDParams = None) -> dict:
@@ -74,4 +80,77 @@ def standing(n_robots: int = 8, duration: float = 2.0, friction: float = 1.0, pd
         base_height=z,
         final_base_height=z[:, -1],
         finite=bool(np.all(trace["finite"])),
+    )
+
+
+def walk(
+    n_robots: int = 1,
+    duration: float = 5.0,
+    gait: str = "walking_trot",
+    profile: str = "forward",
+    friction: float = 1.0,
+    params: Params = None,
+    segment: float = 1.0,
+    progress: bool = True,
+) -> dict:
+    """N Solo12 robots walk on MJX under the reactive-walking controller.
+
+    The rollout runs in segments of ``segment`` simulated seconds through one
+    compiled function, with a progress bar over them.
+
+    Args:
+      n_robots: batch size (every robot gets the same profile and gait).
+      duration: simulated time [s], rounded to whole MPC steps.
+      gait: a name of :data:`jaxmpc.gait.GAIT_NAMES`.
+      profile: a name of :data:`jaxmpc.joystick.PROFILES`.
+      friction: foot/ground friction coefficient.
+      params: controller parameters (default: :func:`jaxmpc.params.default_params`).
+      segment: simulated seconds per compiled call [s].
+      progress: show a progress bar.
+
+    Returns:
+      dict with ``trace`` (NumPy, :func:`sims.closed_loop.run`'s keys),
+      ``metrics`` (:func:`sims.closed_loop.metrics`, window = second half),
+      ``robots``, ``sim_seconds``, ``compile_seconds``, ``wall_seconds`` (after
+      compilation) and ``real_time_factor`` (robot-seconds per wall second).
+    """
+    if n_robots < 1:
+        raise ValueError(f"n_robots must be at least 1, got {n_robots}")
+    if duration <= 0:
+        raise ValueError(f"duration must be positive [s], got {duration}")
+    if gait not in gaits.GAIT_NAMES:
+        raise ValueError(f"unknown gait {gait!r}; choose one of {', '.join(gaits.GAIT_NAMES)}")
+    params = default_params() if params is None else params
+    prof = joystick.make_profile(profile)
+    timing = params.timing
+    n_total = max(1, int(round(duration / timing.dt_mpc)))
+    n_seg = max(1, min(n_total, int(round(segment / timing.dt_mpc))))
+    setup = closed_loop.make_setup(params, friction=friction)
+    profiles = ro.stack(prof, n_robots)
+    g = gaits.library_gait(gait, timing)
+    t0 = time.perf_counter()
+    state = jax.jit(lambda p: closed_loop.init(setup, p, g, n_robots))(params)
+    step = jax.jit(lambda p, pr, s: closed_loop.run(setup, p, pr, s, n_seg)).lower(params, profiles, state).compile()
+    t1 = time.perf_counter()
+    chunks = []
+    done = 0
+    with tqdm.tqdm(total=n_total * timing.dt_mpc, unit="sim s", disable=not progress, leave=False) as bar:
+        while done < n_total:
+            state, trace = step(params, profiles, state)
+            take = min(n_seg, n_total - done)
+            trace = {k: np.asarray(x) for k, x in trace.items()}
+            chunks.append({k: x[:take] if k == "t" else x[:, :take] for k, x in trace.items()})
+            done += take
+            bar.update(take * timing.dt_mpc)
+    t2 = time.perf_counter()
+    trace = {k: np.concatenate([c[k] for c in chunks], axis=0 if k == "t" else 1) for k in chunks[0]}
+    sim_seconds = n_total * timing.dt_mpc
+    return dict(
+        trace=trace,
+        metrics=closed_loop.metrics(trace, params.robot.height),
+        robots=n_robots,
+        sim_seconds=sim_seconds,
+        compile_seconds=t1 - t0,
+        wall_seconds=t2 - t1,
+        real_time_factor=n_robots * sim_seconds / (t2 - t1),
     )
