@@ -160,7 +160,7 @@ class SeedQP:
 @pytree_dataclass
 class CondensedQP:
     """The condensed QP over the forces: min 1/2 f^T H f + q^T f + constant,
-    l <= A f <= u.
+    l <= A f <= u, with ``A`` (a property) built from ``cone`` on demand.
 
     Its objective equals the seed's (eq. 83 with the 1/2 of section 7) for
     the states that the dynamics give, so both forms have the same optimum.
@@ -169,20 +169,23 @@ class CondensedQP:
       H: (12n, 12n) dense Hessian S^T W S + w_f I.
       q: (12n,) linear term S^T W (c - X*).
       constant: 1/2 (c - X*)^T W (c - X*), the cost of zero forces.
-      A: (20n, 12n) friction rows, block-diagonal: G of eq. 78 per foot and
-        step.
+      cone: (n, 4, 5, 3) the friction rows: G of eq. 78 for each step and
+        foot, the diagonal blocks of ``A``.
       l, u: (20n,) row bounds.
-      cone: (n, 4, 5, 3) the diagonal blocks of ``A`` (for solvers that use
-        the structure).
     """
 
     H: jnp.ndarray
     q: jnp.ndarray
     constant: jnp.ndarray
-    A: jnp.ndarray
+    cone: jnp.ndarray
     l: jnp.ndarray
     u: jnp.ndarray
-    cone: jnp.ndarray
+
+    @property
+    def A(self):
+        """(20n, 12n) the friction rows as a dense block-diagonal matrix."""
+        n = self.cone.shape[-4]
+        return _block_diag(self.cone.reshape(n * N_FEET, N_CONE, 3))
 
 
 @pytree_dataclass
@@ -519,15 +522,7 @@ def condensed_qp(problem: CentroidalProblem, params: MPCParams) -> CondensedQP:
     tangential = jnp.arange(N_CONE) < 4
     lower = jnp.where(swing, jnp.where(tangential, -jnp.inf, 0.0), lower.reshape(n, N_FEET, N_CONE)).reshape(-1)
     upper = jnp.where(swing & tangential, jnp.inf, upper.reshape(n, N_FEET, N_CONE)).reshape(-1)
-    return CondensedQP(
-        H=h,
-        q=q,
-        constant=constant,
-        A=_block_diag(g_blocks.reshape(n * N_FEET, N_CONE, 3)),
-        l=lower,
-        u=upper,
-        cone=g_blocks,
-    )
+    return CondensedQP(H=h, q=q, constant=constant, cone=g_blocks, l=lower, u=upper)
 
 
 def rollout(problem: CentroidalProblem, forces):
