@@ -22,6 +22,7 @@ __all__ = ["main", "build_parser"]
 
 BENCHMARKS = {
     "rbd": "jaxmpc.benchmarks.rbd",
+    "rollout": "sims.benchmark",
 }
 """``jaxmpc bench NAME`` -> the module that implements it."""
 

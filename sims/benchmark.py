@@ -1,0 +1,130 @@
+"""Rollout throughput: the closed loop against bare MJX physics (``jaxmpc bench rollout``).
+
+For each batch size it times, on whatever device JAX runs on:
+
+* the closed loop (:func:`sims.closed_loop.run`: MPC every 20 ms, whole-body
+  control and MJX physics every 1 ms), walking trot at 0.5 m/s;
+* bare MJX physics of the same model and batch under the joint PD of
+  :class:`jaxmpc.params.JointPDParams` (:func:`sims.rollout.rollout`).
+
+Throughput is robot control steps per second (robots x 1 ms steps / wall
+second, after compilation); their ratio is the controller's overhead. Each
+batch size's figures are appended to ``--out`` (JSON lines) as soon as they
+are measured.
+"""
+
+import json
+import os
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxmpc import gait as gaits
+from jaxmpc import joystick
+from jaxmpc.params import STANDING_JOINTS, JointPDParams, default_params
+from sims import closed_loop
+from sims import rollout as ro
+from sims import solo12
+
+__all__ = ["add_arguments", "run", "measure"]
+
+
+def add_arguments(parser):
+    """Options of ``jaxmpc bench rollout``."""
+    parser.add_argument("--batch", type=int, nargs="+", default=[1, 4, 16],
+                        help="batch sizes [robots] (default 1 4 16)")
+    parser.add_argument("--seconds", type=float, default=0.2,
+                        help="simulated time per timed call [s] (default 0.2)")
+    parser.add_argument("--repeats", type=int, default=2, help="timed calls per measurement (default 2)")
+    parser.add_argument("--dtype", choices=("float32", "float64"), default="float32",
+                        help="floating dtype (default float32)")
+    parser.add_argument("--out", metavar="PATH", default="out/bench_rollout.jsonl",
+                        help="JSON-lines file the figures are appended to (default out/bench_rollout.jsonl)")
+
+
+def _time(fn, args, repeats):
+    out = fn(*args)
+    jax.block_until_ready(out)
+    best = np.inf
+    for _ in range(repeats):
+        t = time.perf_counter()
+        out = fn(*args)
+        jax.block_until_ready(out)
+        best = min(best, time.perf_counter() - t)
+    return best
+
+
+def measure(batch: int, seconds: float, repeats: int, dtype) -> dict:
+    """Closed-loop and bare-physics throughput at one batch size.
+
+    Returns:
+      dict with ``batch``, ``closed_loop_steps_per_s``, ``physics_steps_per_s``,
+      ``ratio`` (closed loop / physics), ``closed_loop_compile_s``,
+      ``physics_compile_s``, ``real_time_factor`` (closed loop, robot-seconds
+      per second) and ``device``.
+    """
+    params = default_params(dtype=dtype)
+    timing = params.timing
+    n_mpc = max(1, int(round(seconds / timing.dt_mpc)))
+    n_steps = n_mpc * timing.k_mpc
+    setup = closed_loop.make_setup(params)
+    g = gaits.library_gait("walking_trot", timing)
+    profiles = ro.stack(joystick.constant(0.5, 0.0, 0.0), batch)
+    state = jax.jit(lambda p: closed_loop.init(setup, p, g, batch))(params)
+
+    t0 = time.perf_counter()
+    loop = jax.jit(lambda p, pr, s: closed_loop.run(setup, p, pr, s, n_mpc)[0].data.qpos)
+    loop = loop.lower(params, profiles, state).compile()
+    loop_compile = time.perf_counter() - t0
+    loop_s = _time(loop, (params, profiles, state), repeats)
+
+    model = solo12.build_model(timestep=timing.dt)
+    mjx_model = ro.put_model(model)
+    data = ro.stack(ro.initial_data(model, mjx_model, model.key_qpos[0]), batch)
+    pd = JointPDParams()
+    pd_params = dict(kp=jnp.asarray(pd.kp, dtype), kd=jnp.asarray(pd.kd, dtype),
+                     q_ref=jnp.asarray(STANDING_JOINTS, dtype), torque_limit=jnp.asarray(solo12.TORQUE_LIMIT, dtype))
+    t0 = time.perf_counter()
+    bare = jax.jit(lambda p, d: ro.rollout(mjx_model, ro.joint_pd, p, jnp.zeros(batch), d, n_steps,
+                                           lambda d, info: d.qpos[2])[2])
+    bare = bare.lower(pd_params, data).compile()
+    bare_compile = time.perf_counter() - t0
+    bare_s = _time(bare, (pd_params, data), repeats)
+
+    loop_rate = batch * n_steps / loop_s
+    bare_rate = batch * n_steps / bare_s
+    return dict(
+        batch=batch,
+        closed_loop_steps_per_s=loop_rate,
+        physics_steps_per_s=bare_rate,
+        ratio=loop_rate / bare_rate,
+        real_time_factor=loop_rate * timing.dt,
+        closed_loop_compile_s=loop_compile,
+        physics_compile_s=bare_compile,
+        device=str(jax.devices()[0]),
+        dtype=str(np.dtype(dtype)),
+    )
+
+
+def run(args) -> dict:
+    """Measure every batch size of ``args``, print a table, append to ``args.out``."""
+    if any(b < 1 for b in args.batch):
+        raise ValueError(f"batch sizes must be positive, got {args.batch}")
+    if args.seconds <= 0 or args.repeats < 1:
+        raise ValueError("--seconds must be positive and --repeats at least 1")
+    dtype = jnp.float64 if args.dtype == "float64" else jnp.float32
+    if args.out:
+        os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
+    rows = []
+    print(f"{'batch':>7} {'closed loop [steps/s]':>22} {'bare MJX [steps/s]':>19} {'ratio':>6} {'RTF/robot':>9}")
+    for batch in args.batch:
+        row = measure(batch, args.seconds, args.repeats, dtype)
+        rows.append(row)
+        print(f"{batch:>7} {row['closed_loop_steps_per_s']:>22.0f} {row['physics_steps_per_s']:>19.0f} "
+              f"{row['ratio']:>6.3f} {row['real_time_factor'] / batch:>9.3f}", flush=True)
+        if args.out:
+            with open(args.out, "a") as f:
+                f.write(json.dumps(row) + "\n")
+    return dict(rows=rows)
