@@ -74,7 +74,11 @@ def cases(pin_model):
     rng = np.random.default_rng(2024)
     stances = [rng.integers(0, 2, 4).astype(bool) for _ in range(BATCH)]
     stances[:16] = [np.array([(k >> i) & 1 for i in range(4)], bool) for k in range(16)]
-    return [ref.sample_case(rng, model, data, s, Q_POSTURE) for s in stances]
+    cases = [ref.sample_case(rng, model, data, s, Q_POSTURE) for s in stances]
+    for case in cases[BATCH // 2 :]:
+        case["v"] = 4.0 * case["v"]
+        case["f_ref"][:, :2] *= 12.0
+    return cases
 
 
 @pytest.fixture(scope="module")
@@ -169,19 +173,25 @@ def test_build_problem_rejects_bad_shapes(model, params, cases):
 
 def test_torques_match_tsid_reference(batch_output, cases, gains, pin_model):
     """64 random states (all 16 stance sets, then random ones; the issue asks
-    for 50): torques agree with the TSID restatement within 1e-6 N m."""
+    for 50): torques agree with the TSID restatement within 1e-6 N m. Half
+    the states move four times faster and ask for large tangential forces, so
+    that torque bounds, friction pyramids and force bounds are active."""
     pm, pd = pin_model
     out = batch_output
     assert np.all(np.asarray(out.polished))
     assert not np.any(np.asarray(out.safety_reasons) & wbc.SAFETY_QP_FAILED)
-    errors = []
+    errors, with_active_bounds = [], 0
     for i, case in enumerate(cases):
         tau_ref, dv_ref, f_ref, ok = ref.reference_wbc(pm, pd, case, gains, hessian_regularization=0.0)
         assert ok
+        qp = ref.problem_data(pm, pd, case, gains, hessian_regularization=0.0)
+        rows = qp["C"] @ np.concatenate([dv_ref, f_ref.reshape(-1)])
+        with_active_bounds += np.any((rows - qp["l"] < 1e-9) | (qp["u"] - rows < 1e-9))
         errors.append(np.abs(np.asarray(out.qp_torques[i]) - tau_ref).max())
         np.testing.assert_allclose(np.asarray(out.forces[i]), f_ref, rtol=0, atol=1e-6)
         np.testing.assert_allclose(np.asarray(out.accelerations[i]), dv_ref, rtol=0, atol=1e-5)
     assert max(errors) < 1e-6, max(errors)
+    assert with_active_bounds >= 16, with_active_bounds
 
 
 @pytest.mark.skipif("JAXMPC_TSID_PYTHON" not in os.environ, reason="set JAXMPC_TSID_PYTHON to a python with tsid")

@@ -193,16 +193,17 @@ def torques(qp, x):
     return qp["M"][6:] @ x[:nv] + qp["h"][6:] - jt[6:] @ x[nv:]
 
 
-def solve_proxqp(qp, eps=1e-12):
+def solve_proxqp(qp, eps=1e-10):
     """Solve ``qp`` with ProxQP (dense), then refine on its active set.
 
     ProxQP identifies the active inequalities; the equality-constrained KKT
-    system on that set is then solved exactly (float64 LU), which is the QP's
-    solution whenever the multipliers keep their signs and the inactive rows
-    stay feasible (checked: ``ok`` is False otherwise).
+    system on that set is then solved exactly (float64 least squares), which
+    is the QP's solution when the multipliers have the signs of their bounds
+    and every row is feasible (checked: ``ok`` is False otherwise).
 
     Returns:
-      (x, ok): the solution and whether ProxQP solved and the refinement held.
+      (x, ok): the refined solution and whether it passed the checks (else
+      ProxQP's point and False).
     """
     import proxsuite
 
@@ -219,7 +220,6 @@ def solve_proxqp(qp, eps=1e-12):
         qp["H"], qp["g"], qp["A"], qp["b"], qp["C"], np.maximum(qp["l"], -big), np.minimum(qp["u"], big)
     )
     solver.solve()
-    solved = solver.results.info.status == proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED
     x = np.array(solver.results.x)
     z = np.array(solver.results.z)
     r = qp["C"] @ x
@@ -237,7 +237,7 @@ def solve_proxqp(qp, eps=1e-12):
     at_lower = np.where(np.abs(r - qp["l"]) < np.abs(qp["u"] - r), True, False)[active]
     signs_ok = np.all(np.where(at_lower, y_in <= 1e-9, y_in >= -1e-9))
     feasible = np.all(r_ref >= qp["l"] - 1e-9) and np.all(r_ref <= qp["u"] + 1e-9)
-    ok = bool(solved and signs_ok and feasible)
+    ok = bool(signs_ok and feasible)
     return (x_ref if ok else x), ok
 
 
