@@ -1,0 +1,929 @@
+"""Parallel parameter sweeps of the closed loop (tracker issue 9): ``jaxmpc sweep``.
+
+A sweep crosses values of chosen parameter leaves with velocity commands and
+seeds; every combination is one *run*, a closed-loop rollout of
+:mod:`sims.closed_loop` from the standing start. All runs go through one
+compiled, batched rollout, a chunk of runs at a time (the last chunk padded
+with copies of its last run so shapes stay static). After each chunk its rows
+are appended to ``results.csv`` in the output folder and flushed, so an
+interruption loses at most the chunk being simulated; a rerun skips the run
+ids already there.
+
+Parameter axes name a leaf of :class:`jaxmpc.params.Params` by its dotted
+path:
+
+* a scalar leaf (``footsteps.k_feedback``, the gain k of eq. 22;
+  ``mpc.mu``, the friction coefficient of eqs. 64 and 78;
+  ``swing.apex_height``; ``wbc.foot_kp``): the value replaces the leaf;
+* one element of an array leaf (``mpc.state_weights[2]``, the z weight of
+  eq. 83; ``robot.inertia[0,0]``): the value replaces that element;
+* an array leaf without an index (``mpc.state_weights``, ``model.mass``): the
+  value is a factor on the whole default array.
+
+Values come from a grid (every combination of every grid axis) or are random
+(``samples`` joint draws of every random axis, uniform or log-uniform in a
+range, from ``sample_seed``); grid and random axes may be mixed, the draws
+then being crossed with the grid. Coupled gains are not coupled by a sweep:
+sweeping ``wbc.foot_kp`` leaves ``wbc.foot_kd`` at its default.
+
+Commands ``(vx, vy, wz)`` are reached by a ramp from rest
+(:func:`jaxmpc.joystick.ramp`). A seed is a perturbation of the initial state:
+seed 0 starts at rest; seed ``s > 0`` adds an initial base velocity drawn from
+``numpy.random.default_rng(s)``, normal with standard deviations
+``velocity_noise = (linear [m/s], angular [rad/s])``, in MuJoCo's ``qvel``
+convention (linear in the world frame, angular in the base frame). The draw
+depends on the seed only, so runs that differ in parameters or command share
+their perturbations (common random numbers).
+
+A run id is a hash of the run's parameter values, command and seed. What the
+runs share (duration, ramp, gait, friction, noise, dtype, the base parameters)
+is kept in ``config.json``: a rerun into the same folder with other shared
+settings is refused, a rerun with more values (a larger grid) computes only
+the new runs.
+
+Public names:
+  Axis, grid_axis, random_axis      one swept parameter.
+  SweepSpec                         axes crossed with commands and seeds.
+  SweepConfig                       what every run of a sweep shares.
+  leaf_names(params)                the leaves a sweep may name, with shapes.
+  make_runs(spec, params)           the table of runs (one row each).
+  run_id(values, command, seed)     a run's stable id.
+  command_profiles(commands, ...)   the ramps to the commands, stacked.
+  base_velocities(seeds, ...)       the seeds' initial base velocities.
+  batch_params(params, runs, names) the runs' parameters, batched.
+  load_results(path)                the finished runs of a results file.
+  run_sweep(spec, out_dir, ...)     the sweep, chunk by chunk, resumable.
+  plot_results(results, out_dir)    heatmaps and line plots as PNG.
+  add_arguments(parser), run(args)  the ``jaxmpc sweep`` command line.
+"""
+
+import argparse
+import dataclasses
+import hashlib
+import io
+import itertools
+import json
+import math
+import os
+import re
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pandas as pd
+
+from jaxmpc import gait as gaits
+from jaxmpc import joystick
+from jaxmpc.params import Params, default_params
+from sims import closed_loop
+
+__all__ = [
+    "Axis",
+    "grid_axis",
+    "random_axis",
+    "SweepSpec",
+    "SweepConfig",
+    "METRICS",
+    "RESULTS_FILE",
+    "CONFIG_FILE",
+    "leaf_names",
+    "make_runs",
+    "run_id",
+    "command_profiles",
+    "base_velocities",
+    "batch_params",
+    "load_results",
+    "run_sweep",
+    "plot_results",
+    "add_arguments",
+    "run",
+]
+
+METRICS = (
+    "vx_error",
+    "vy_error",
+    "wz_error",
+    "height_error",
+    "fallen",
+    "fall_time",
+    "qp_failures",
+    "tau_peak",
+    "energy",
+    "safety_steps",
+)
+"""Per-run metrics, as :func:`sims.closed_loop.metrics` names them."""
+
+COMMAND_COLUMNS = ("vx", "vy", "wz")
+RESULTS_FILE = "results.csv"
+CONFIG_FILE = "config.json"
+_TRACE_KEYS = ("t", "velocity", "command", "height", "fallen", "qp_status", "tau_peak", "energy", "safety_steps")
+_NAME = re.compile(r"^([A-Za-z_]\w*(?:\.[A-Za-z_]\w*)*)(?:\[\s*(\d+(?:\s*,\s*\d+)*)\s*\])?$")
+DISTRIBUTIONS = ("uniform", "loguniform")
+
+
+# ---------------------------------------------------------------- leaves
+
+
+def _is_static(field):
+    return field.metadata.get("static", False)
+
+
+def leaf_names(params: Params) -> dict:
+    """Every parameter leaf a sweep may name: dotted path -> shape.
+
+    Static fields (sizes, time steps, names) are not leaves.
+    """
+    out = {}
+
+    def walk(node, prefix):
+        if dataclasses.is_dataclass(node):
+            for f in dataclasses.fields(node):
+                if not _is_static(f):
+                    walk(getattr(node, f.name), f"{prefix}{f.name}.")
+        else:
+            out[prefix[:-1]] = tuple(np.shape(node))
+
+    walk(params, "")
+    return out
+
+
+def _get(tree, path):
+    for part in path.split("."):
+        tree = getattr(tree, part)
+    return tree
+
+
+def _set(tree, path, value):
+    head, _, rest = path.partition(".")
+    child = getattr(tree, head)
+    return tree.replace(**{head: _set(child, rest, value) if rest else value})
+
+
+@dataclasses.dataclass(frozen=True)
+class _Target:
+    """Where a swept value goes: ``leaf`` path, element ``index`` or None (a factor on the leaf)."""
+
+    leaf: str
+    index: tuple
+
+
+def _target(name: str, leaves: dict) -> _Target:
+    match = _NAME.match(name.replace(" ", ""))
+    if match is None or match.group(1) not in leaves:
+        allowed = ", ".join(f"{k}{list(s) if s else ''}" for k, s in leaves.items())
+        raise ValueError(
+            f"unknown parameter leaf {name!r}; allowed: a dotted leaf path, with [i] or [i,j] for one element "
+            f"of an array leaf or without index for a factor on the whole array. Leaves (shape): {allowed}"
+        )
+    leaf, index = match.group(1), match.group(2)
+    shape = leaves[leaf]
+    if index is None:
+        return _Target(leaf, None)
+    index = tuple(int(i) for i in index.split(","))
+    if len(index) != len(shape) or any(i >= n for i, n in zip(index, shape)):
+        raise ValueError(
+            f"index {list(index)} of {name!r} does not fit leaf {leaf!r} of shape {list(shape)}; "
+            + ("it is a scalar: name it without index" if not shape else f"use {len(shape)} integer(s) below {list(shape)}")
+        )
+    return _Target(leaf, index)
+
+
+# ---------------------------------------------------------------- spec
+
+
+@dataclasses.dataclass(frozen=True)
+class Axis:
+    """One swept parameter.
+
+    Attributes:
+      name: leaf path, optionally with an element index (module docstring).
+      values: grid values (a tuple), or None for a random axis.
+      low, high: range of a random axis.
+      distribution: ``uniform`` or ``loguniform`` (random axes).
+    """
+
+    name: str
+    values: tuple = None
+    low: float = None
+    high: float = None
+    distribution: str = None
+
+    @property
+    def random(self) -> bool:
+        """Whether the axis is sampled rather than a grid."""
+        return self.values is None
+
+
+def grid_axis(name: str, values) -> Axis:
+    """A grid axis: ``values`` (finite, distinct) of the leaf ``name``."""
+    values = tuple(float(v) for v in np.atleast_1d(np.asarray(values, dtype=float)))
+    if not values or not all(math.isfinite(v) for v in values):
+        raise ValueError(f"axis {name!r}: grid values must be a non-empty list of finite numbers, got {values}")
+    if len(set(values)) != len(values):
+        raise ValueError(f"axis {name!r}: grid values must be distinct, got {values}")
+    return Axis(name=name, values=values)
+
+
+def random_axis(name: str, low: float, high: float, distribution: str = "uniform") -> Axis:
+    """A random axis: draws of the leaf ``name`` in ``[low, high)``.
+
+    ``uniform`` draws uniformly; ``loguniform`` uniformly in ``log`` (needs
+    ``0 < low``).
+    """
+    if distribution not in DISTRIBUTIONS:
+        raise ValueError(f"axis {name!r}: unknown distribution {distribution!r}; choose one of {', '.join(DISTRIBUTIONS)}")
+    low, high = float(low), float(high)
+    if not (math.isfinite(low) and math.isfinite(high) and low < high):
+        raise ValueError(f"axis {name!r}: a random range needs finite low < high, got [{low}, {high}]")
+    if distribution == "loguniform" and low <= 0:
+        raise ValueError(f"axis {name!r}: a loguniform range needs 0 < low, got [{low}, {high}]")
+    return Axis(name=name, low=low, high=high, distribution=distribution)
+
+
+@dataclasses.dataclass(frozen=True)
+class SweepSpec:
+    """Which runs a sweep makes.
+
+    Attributes:
+      axes: the swept parameters (:func:`grid_axis`, :func:`random_axis`).
+      commands: ``(vx, vy, wz)`` targets [m/s, m/s, rad/s], crossed with the axes.
+      seeds: non-negative integers, crossed with the rest (0: no perturbation).
+      samples: joint draws of the random axes (needed when there are any).
+      sample_seed: seed of those draws.
+    """
+
+    axes: tuple = ()
+    commands: tuple = ((0.5, 0.0, 0.0),)
+    seeds: tuple = (0,)
+    samples: int = None
+    sample_seed: int = 0
+
+
+@dataclasses.dataclass(frozen=True)
+class SweepConfig:
+    """What every run of a sweep shares.
+
+    Attributes:
+      duration: simulated time per run [s] (a whole number of MPC steps).
+      gait: a gait of :data:`jaxmpc.gait.GAIT_NAMES`.
+      friction: foot/ground friction coefficient.
+      t_start: rest before the command ramp [s].
+      t_ramp: duration of the ramp to the command [s].
+      velocity_noise: standard deviations of a seed's initial base velocity
+        (linear [m/s], angular [rad/s]).
+      window: (t0, t1) [s] over which tracking errors are averaged (None: the
+        second half of the run).
+      dtype: ``float32`` or ``float64``.
+    """
+
+    duration: float = 5.0
+    gait: str = "walking_trot"
+    friction: float = 1.0
+    t_start: float = 0.5
+    t_ramp: float = 1.5
+    velocity_noise: tuple = (0.1, 0.1)
+    window: tuple = None
+    dtype: str = "float32"
+
+    def check(self, params: Params):
+        """Raise ``ValueError`` for settings no sweep can run with."""
+        n = self.duration / params.timing.dt_mpc
+        if not (self.duration > 0 and abs(n - round(n)) < 1e-6):
+            raise ValueError(f"duration must be a positive multiple of dt_mpc = {params.timing.dt_mpc} s, got {self.duration}")
+        if self.gait not in gaits.GAIT_NAMES:
+            raise ValueError(f"unknown gait {self.gait!r}; choose one of {', '.join(gaits.GAIT_NAMES)}")
+        if not self.friction > 0:
+            raise ValueError(f"friction must be positive, got {self.friction}")
+        if not (self.t_start >= 0 and self.t_ramp > 0):
+            raise ValueError(f"t_start must be >= 0 and t_ramp > 0 [s], got {self.t_start}, {self.t_ramp}")
+        if len(self.velocity_noise) != 2 or min(self.velocity_noise) < 0:
+            raise ValueError(f"velocity_noise must be two non-negative numbers (linear, angular), got {self.velocity_noise}")
+        if self.window is not None and not (len(self.window) == 2 and 0 <= self.window[0] < self.window[1] <= self.duration):
+            raise ValueError(f"window must be (t0, t1) with 0 <= t0 < t1 <= duration = {self.duration}, got {self.window}")
+        if self.dtype not in ("float32", "float64"):
+            raise ValueError(f"dtype must be float32 or float64, got {self.dtype!r}")
+
+    def n_mpc_steps(self, timing) -> int:
+        """MPC steps per run at ``timing`` (:class:`jaxmpc.params.Timing`)."""
+        return int(round(self.duration / timing.dt_mpc))
+
+
+def _check_spec(spec: SweepSpec, leaves: dict):
+    names = [a.name for a in spec.axes]
+    if len(set(names)) != len(names):
+        raise ValueError(f"each parameter may be swept once, got {names}")
+    targets = [_target(n, leaves) for n in names]
+    for leaf in {t.leaf for t in targets}:
+        on_leaf = [t for t in targets if t.leaf == leaf]
+        if len(on_leaf) > 1 and any(t.index is None for t in on_leaf):
+            raise ValueError(f"leaf {leaf!r} is swept both as a whole-array factor and by element; choose one")
+        if len({t.index for t in on_leaf}) != len(on_leaf):
+            raise ValueError(f"leaf {leaf!r}: an element is swept twice (names {names})")
+    if any(a.random for a in spec.axes):
+        if spec.samples is None or int(spec.samples) < 1:
+            raise ValueError(f"random axes need samples >= 1, got {spec.samples}")
+    elif spec.samples is not None:
+        raise ValueError("samples applies to random axes only; this sweep has none")
+    commands = np.asarray(spec.commands, dtype=float)
+    if commands.ndim != 2 or commands.shape[1] != 3 or len(commands) == 0 or not np.all(np.isfinite(commands)):
+        raise ValueError(f"commands must be a non-empty list of finite (vx, vy, wz), got {spec.commands}")
+    seeds = list(spec.seeds)
+    if not seeds or any(int(s) != s or s < 0 for s in seeds) or len(set(seeds)) != len(seeds):
+        raise ValueError(f"seeds must be distinct non-negative integers, got {seeds}")
+    return targets
+
+
+def run_id(values: dict, command, seed: int) -> str:
+    """A run's id: a hash of its parameter values, command and seed.
+
+    Values are hashed at full precision (``repr`` of the float), independent
+    of axis order, so the same run in another sweep has the same id.
+    """
+    key = dict(
+        params={k: repr(float(v)) for k, v in sorted(values.items())},
+        command=[repr(float(c)) for c in command],
+        seed=int(seed),
+    )
+    return hashlib.sha1(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def _samples(spec: SweepSpec):
+    random_axes = [a for a in spec.axes if a.random]
+    if not random_axes:
+        return [()]
+    rng = np.random.default_rng(spec.sample_seed)
+    u = rng.uniform(size=(int(spec.samples), len(random_axes)))
+    cols = []
+    for j, a in enumerate(random_axes):
+        if a.distribution == "uniform":
+            cols.append(a.low + (a.high - a.low) * u[:, j])
+        else:
+            cols.append(np.exp(np.log(a.low) + (np.log(a.high) - np.log(a.low)) * u[:, j]))
+    return [tuple(float(x) for x in row) for row in np.stack(cols, axis=1)]
+
+
+def make_runs(spec: SweepSpec, params: Params) -> pd.DataFrame:
+    """The table of a sweep's runs, one row each.
+
+    Columns: ``run_id``, one per axis (named as the axis), ``vx``, ``vy``,
+    ``wz`` and ``seed``. Rows are the product of the grid axes (in order),
+    the random draws, the commands and the seeds.
+
+    Raises:
+      ValueError: for an unknown leaf or index, a leaf swept twice, missing
+        samples, bad commands or seeds, or two runs that coincide.
+    """
+    _check_spec(spec, leaf_names(params))
+    grid = [a for a in spec.axes if not a.random]
+    random_names = [a.name for a in spec.axes if a.random]
+    rows = []
+    for grid_values, draw, command, seed in itertools.product(
+        itertools.product(*(a.values for a in grid)), _samples(spec), spec.commands, spec.seeds
+    ):
+        values = dict(zip([a.name for a in grid], grid_values))
+        values.update(zip(random_names, draw))
+        values = {a.name: values[a.name] for a in spec.axes}
+        rows.append(dict(run_id=run_id(values, command, seed), **values,
+                         **dict(zip(COMMAND_COLUMNS, map(float, command))), seed=int(seed)))
+    runs = pd.DataFrame(rows, columns=["run_id", *[a.name for a in spec.axes], *COMMAND_COLUMNS, "seed"])
+    if runs.run_id.duplicated().any():
+        raise ValueError("two runs of this sweep coincide (repeated commands or draws); make them distinct")
+    return runs
+
+
+# ---------------------------------------------------------------- batch inputs
+
+
+def command_profiles(commands, t_start: float, t_ramp: float, dtype=None) -> joystick.Profile:
+    """Ramps from rest to each command (:func:`jaxmpc.joystick.ramp`), stacked on a leading axis."""
+    profiles = [joystick.ramp(tuple(c), t_ramp=t_ramp, t_start=t_start) for c in np.asarray(commands, dtype=float)]
+    return jax.tree_util.tree_map(lambda *x: jnp.asarray(np.stack(x), dtype=dtype), *profiles)
+
+
+def base_velocities(seeds, velocity_noise, dtype=None):
+    """Initial base velocities (robots, 6) of the seeds (module docstring); zero for seed 0."""
+    std = np.repeat(np.asarray(velocity_noise, dtype=float), 3)
+    rows = [np.zeros(6) if s == 0 else std * np.random.default_rng(int(s)).standard_normal(6) for s in seeds]
+    return jnp.asarray(np.stack(rows), dtype=dtype)
+
+
+def batch_params(params: Params, runs: pd.DataFrame, names):
+    """The runs' parameters: each swept leaf batched along a new leading axis.
+
+    Args:
+      params: base parameters (every unswept leaf is shared).
+      runs: rows of :func:`make_runs` (their axis columns are read).
+      names: the swept axis names.
+
+    Returns:
+      ``(params, leaves)``: the batched parameters and the sorted tuple of
+      batched leaf paths (``params_axes`` is 0 there, None elsewhere).
+    """
+    leaves = leaf_names(params)
+    targets = {n: _target(n, leaves) for n in names}
+    batched = tuple(sorted({t.leaf for t in targets.values()}))
+    n = len(runs)
+    for leaf in batched:
+        base = np.asarray(_get(params, leaf))
+        value = np.array(np.broadcast_to(base, (n,) + base.shape), dtype=np.float64)
+        for name, t in targets.items():
+            if t.leaf != leaf:
+                continue
+            col = runs[name].to_numpy(dtype=np.float64)
+            if t.index is None and base.ndim:
+                value = value * col.reshape((n,) + (1,) * base.ndim)
+            else:
+                value[(slice(None),) + (t.index or ())] = col
+        params = _set(params, leaf, jnp.asarray(value, dtype=base.dtype))
+    return params, batched
+
+
+def _params_axes(params, batched):
+    axes = jax.tree_util.tree_map(lambda _: None, params)
+    for leaf in batched:
+        axes = _set(axes, leaf, 0)
+    return axes
+
+
+def _chunk(setup, params, profiles, base_velocity, gait, n_mpc_steps, batched):
+    """One chunk's trace (only what :func:`sims.closed_loop.metrics` reads)."""
+    axes = _params_axes(params, batched)
+    state = closed_loop.init(setup, params, gait, base_velocity.shape[0], axes)
+    qvel = state.data.qvel.at[:, :6].add(base_velocity.astype(state.data.qvel.dtype))
+    state = state.replace(data=state.data.replace(qvel=qvel))
+    _, trace = closed_loop.run(setup, params, profiles, state, n_mpc_steps, axes)
+    return {k: trace[k] for k in _TRACE_KEYS}
+
+
+_chunk_jit = jax.jit(_chunk, static_argnames=("n_mpc_steps", "batched"))
+_EXECUTABLES = []
+
+
+def _executable(setup, args, n_mpc_steps, batched):
+    """The compiled chunk for these shapes (compiled once per process), and its compile time [s]."""
+    leaves, treedef = jax.tree_util.tree_flatten(args)
+    key = (treedef, tuple((np.shape(x), jnp.result_type(x)) for x in leaves), n_mpc_steps, batched)
+    for k, s, exe in _EXECUTABLES:
+        if s is setup and k == key:
+            return exe, 0.0
+    t0 = time.perf_counter()
+    exe = _chunk_jit.lower(setup, *args, n_mpc_steps=n_mpc_steps, batched=batched).compile()
+    _EXECUTABLES.append((key, setup, exe))
+    return exe, time.perf_counter() - t0
+
+
+# ---------------------------------------------------------------- results file
+
+
+def load_results(path) -> pd.DataFrame:
+    """The rows of a results file; a last line cut short by an interruption is ignored.
+
+    Returns an empty frame when the file does not exist.
+    """
+    if not os.path.exists(path):
+        return pd.DataFrame(columns=["run_id"])
+    with open(path) as f:
+        text = f.read()
+    text = text[: text.rfind("\n") + 1]
+    if not text:
+        return pd.DataFrame(columns=["run_id"])
+    return pd.read_csv(io.StringIO(text), dtype={"run_id": str})
+
+
+def _drop_partial_line(path):
+    with open(path, "rb+") as f:
+        data = f.read()
+        end = data.rfind(b"\n") + 1
+        if end != len(data):
+            f.truncate(end)
+
+
+def _config_record(config: SweepConfig, params: Params) -> dict:
+    digest = hashlib.sha1()
+    for path, leaf in sorted((p, np.asarray(_get(params, p), np.float64)) for p in leaf_names(params)):
+        digest.update(path.encode())
+        digest.update(leaf.tobytes())
+    record = dataclasses.asdict(config)
+    record["velocity_noise"] = list(config.velocity_noise)
+    record["window"] = None if config.window is None else list(config.window)
+    record["params_digest"] = digest.hexdigest()
+    return record
+
+
+def _check_config(out_dir, record):
+    path = os.path.join(out_dir, CONFIG_FILE)
+    if os.path.exists(path):
+        with open(path) as f:
+            old = json.load(f)
+        changed = sorted(k for k in set(old) | set(record) if old.get(k) != record.get(k))
+        if changed:
+            raise ValueError(
+                f"{out_dir} holds a sweep with other shared settings ({', '.join(changed)} differ): "
+                "rerun with the same settings to resume it, or choose another output folder"
+            )
+    else:
+        with open(path, "w") as f:
+            json.dump(record, f, indent=2)
+
+
+def _check_header(path, columns):
+    if os.path.exists(path) and os.path.getsize(path) > 0:
+        with open(path) as f:
+            header = f.readline().rstrip("\n").split(",")
+        if header != list(columns):
+            raise ValueError(
+                f"{path} has columns {header}, this sweep writes {list(columns)}: "
+                "sweep the same parameters to resume it, or choose another output folder"
+            )
+
+
+def _append(path, rows: pd.DataFrame, columns):
+    new = not os.path.exists(path) or os.path.getsize(path) == 0
+    with open(path, "a") as f:
+        rows.to_csv(f, header=new, index=False, columns=list(columns))
+        f.flush()
+        os.fsync(f.fileno())
+
+
+# ---------------------------------------------------------------- the sweep
+
+
+def run_sweep(spec: SweepSpec, out_dir, config: SweepConfig = SweepConfig(), chunk_size: int = 1024,
+              params: Params = None, setup=None, max_chunks: int = None, on_chunk=None, progress: bool = True) -> dict:
+    """Run every run of ``spec`` not yet in ``out_dir/results.csv``, chunk by chunk.
+
+    Args:
+      spec: the runs (:class:`SweepSpec`).
+      out_dir: output folder (created); holds ``results.csv`` and ``config.json``.
+      config: what the runs share (:class:`SweepConfig`).
+      chunk_size: runs simulated at once. A sweep with fewer runs uses its
+        run count, so every chunk of a sweep (and of its resumptions) has the
+        same shape and one compilation serves them all.
+      params: base parameters (default: :func:`jaxmpc.params.default_params`
+        in ``config.dtype``).
+      setup: the MJX set-up (default: :func:`sims.closed_loop.make_setup`
+        with ``config.friction``); pass the same object to reuse a compilation
+        across calls.
+      max_chunks: stop after this many chunks (None: run them all).
+      on_chunk: called with each chunk's rows (a DataFrame) once they are
+        written.
+      progress: show a tqdm progress bar (runs done / total).
+
+    Returns:
+      dict: ``runs`` (in the sweep), ``skipped`` (already in the file),
+      ``computed`` (this call), ``remaining``, ``chunks``, ``chunk_size``,
+      ``compile_seconds``, ``run_seconds`` (simulation after compilation,
+      including the host's metrics and writes), ``robot_seconds_per_second``
+      (simulated robot-seconds per wall second of ``run_seconds``) and
+      ``results`` (the file's path).
+
+    Raises:
+      ValueError: for a bad spec or config (see :func:`make_runs`,
+        :meth:`SweepConfig.check`), ``chunk_size < 1``, or an output folder
+        holding a sweep of other shared settings or other axes.
+    """
+    dtype = jnp.float64 if config.dtype == "float64" else jnp.float32
+    params = default_params(dtype) if params is None else params
+    config.check(params)
+    if int(chunk_size) < 1:
+        raise ValueError(f"chunk_size must be a positive number of runs, got {chunk_size}")
+    if max_chunks is not None and int(max_chunks) < 1:
+        raise ValueError(f"max_chunks must be positive or None, got {max_chunks}")
+    runs = make_runs(spec, params)
+    names = [a.name for a in spec.axes]
+    columns = ["run_id", *names, *COMMAND_COLUMNS, "seed", *METRICS]
+    os.makedirs(out_dir, exist_ok=True)
+    _check_config(out_dir, _config_record(config, params))
+    path = os.path.join(out_dir, RESULTS_FILE)
+    if os.path.exists(path):
+        _drop_partial_line(path)
+    _check_header(path, columns)
+    done = set(load_results(path).run_id)
+    todo = runs[~runs.run_id.isin(done)].reset_index(drop=True)
+    size = min(int(chunk_size), len(runs))
+    n_mpc_steps = config.n_mpc_steps(params.timing)
+    if setup is None:
+        setup = closed_loop.make_setup(params, friction=config.friction)
+    gait = gaits.library_gait(config.gait, params.timing)
+    height = float(params.robot.height)
+
+    from tqdm.auto import tqdm
+
+    bar = tqdm(total=len(runs), initial=len(runs) - len(todo), unit="run", disable=not progress, desc="sweep")
+    compile_s = run_s = 0.0
+    chunks = computed = 0
+    try:
+        for start in range(0, len(todo), size):
+            if max_chunks is not None and chunks >= int(max_chunks):
+                break
+            part = todo.iloc[start:start + size]
+            padded = pd.concat([part] + [part.iloc[-1:]] * (size - len(part)), ignore_index=True)
+            batch, batched = batch_params(params, padded, names)
+            args = (
+                batch,
+                command_profiles(padded[list(COMMAND_COLUMNS)].to_numpy(), config.t_start, config.t_ramp, dtype),
+                base_velocities(padded.seed.to_numpy(), config.velocity_noise, dtype),
+                gait,
+            )
+            exe, c = _executable(setup, args, n_mpc_steps, batched)
+            compile_s += c
+            t0 = time.perf_counter()
+            trace = jax.device_get(exe(setup, *args))
+            m = closed_loop.metrics(trace, height, config.window)
+            rows = part.copy()
+            for k in METRICS:
+                rows[k] = np.asarray(m[k])[: len(part)]
+            _append(path, rows, columns)
+            run_s += time.perf_counter() - t0
+            chunks += 1
+            computed += len(part)
+            bar.update(len(part))
+            if on_chunk is not None:
+                on_chunk(rows)
+    finally:
+        bar.close()
+    return dict(
+        runs=len(runs),
+        skipped=len(runs) - len(todo),
+        computed=computed,
+        remaining=len(todo) - computed,
+        chunks=chunks,
+        chunk_size=size,
+        compile_seconds=compile_s,
+        run_seconds=run_s,
+        robot_seconds_per_second=(chunks * size * config.duration / run_s) if run_s > 0 else None,
+        results=path,
+    )
+
+
+# ---------------------------------------------------------------- plots
+
+PLOTTED = ("vx_error", "vy_error", "wz_error", "fallen", "energy", "tau_peak", "qp_failures")
+"""Metrics drawn by :func:`plot_results` (``fallen`` as the fraction of runs)."""
+_LABELS = dict(vx_error="|vx error| [m/s]", vy_error="|vy error| [m/s]", wz_error="|wz error| [rad/s]",
+               fallen="fraction fallen", energy="energy [J]", tau_peak="peak |tau| [N m]",
+               qp_failures="QP failures [MPC steps]")
+_MAX_LEVELS = 12
+
+
+def _levels(column: pd.Series) -> pd.Series:
+    """A column with at most a dozen distinct values: random draws are binned (bin centres)."""
+    if column.nunique() <= _MAX_LEVELS:
+        return column
+    bins = pd.cut(column, 10)
+    return bins.map(lambda b: b.mid).astype(float)
+
+
+def plot_results(results: pd.DataFrame, out_dir, columns=None) -> list:
+    """Heatmaps and line plots of the metrics over the swept columns, as PNG.
+
+    The varying columns (axes and commands with more than one value, or
+    ``columns``) are ordered as given: the heatmap spans the first two, the
+    line plot draws the metrics against the first with one line per value of
+    the second; every figure averages over the other columns and the seeds.
+    Random draws are binned into ten intervals.
+
+    Args:
+      results: the rows of :func:`load_results`.
+      out_dir: where ``heatmap.png`` and ``lines.png`` go.
+      columns: the columns to plot against (default: the varying ones).
+
+    Returns:
+      the paths written (none when nothing varies).
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    if columns is None:
+        inputs = [c for c in results.columns if c not in ("run_id", "seed", *METRICS)]
+        columns = [c for c in inputs if results[c].nunique() > 1]
+    if not columns or results.empty:
+        return []
+    data = results.copy()
+    for c in columns:
+        data[c] = _levels(data[c])
+    data["fallen"] = data["fallen"].astype(float)
+    x = columns[0]
+    y = columns[1] if len(columns) > 1 else None
+    rest = f" (mean over {', '.join(columns[2:] + ['seed'])})" if len(columns) > 2 else " (mean over seeds)"
+    written = []
+    ncol = 4
+    nrow = math.ceil(len(PLOTTED) / ncol)
+
+    if y is not None:
+        fig, axs = plt.subplots(nrow, ncol, figsize=(4.2 * ncol, 3.6 * nrow), squeeze=False)
+        for ax, metric in zip(axs.flat, PLOTTED):
+            table = data.pivot_table(index=y, columns=x, values=metric, aggfunc="mean")
+            im = ax.imshow(table.to_numpy(dtype=float), origin="lower", aspect="auto", cmap="viridis")
+            ax.set_xticks(range(table.shape[1]), [f"{v:.3g}" for v in table.columns], rotation=90, fontsize=7)
+            ax.set_yticks(range(table.shape[0]), [f"{v:.3g}" for v in table.index], fontsize=7)
+            ax.set_xlabel(x)
+            ax.set_ylabel(y)
+            ax.set_title(_LABELS[metric], fontsize=9)
+            fig.colorbar(im, ax=ax)
+        for ax in list(axs.flat)[len(PLOTTED):]:
+            ax.axis("off")
+        fig.suptitle(f"sweep: {len(results)} runs{rest}")
+        fig.tight_layout()
+        written.append(os.path.join(out_dir, "heatmap.png"))
+        fig.savefig(written[-1], dpi=110)
+        plt.close(fig)
+
+    fig, axs = plt.subplots(nrow, ncol, figsize=(4.2 * ncol, 3.4 * nrow), squeeze=False)
+    for ax, metric in zip(axs.flat, PLOTTED):
+        groups = [(None, data)] if y is None else list(data.groupby(y))
+        for level, g in groups:
+            mean = g.groupby(x)[metric].mean()
+            ax.plot(mean.index, mean.to_numpy(), marker="o", ms=3, lw=1,
+                    label=None if level is None else f"{y}={level:.3g}")
+        ax.set_xlabel(x)
+        ax.set_title(_LABELS[metric], fontsize=9)
+        ax.grid(alpha=0.3)
+    for ax in list(axs.flat)[len(PLOTTED):]:
+        ax.axis("off")
+    if y is not None:
+        handles, labels = axs.flat[0].get_legend_handles_labels()
+        fig.legend(handles, labels, loc="lower right", fontsize=7, ncol=2)
+    fig.suptitle(f"sweep: {len(results)} runs{rest}")
+    fig.tight_layout()
+    written.append(os.path.join(out_dir, "lines.png"))
+    fig.savefig(written[-1], dpi=110)
+    plt.close(fig)
+    return written
+
+
+# ---------------------------------------------------------------- command line
+
+
+def _values(text):
+    """A value list: ``a,b,c``, ``lin:a:b:n`` (linspace) or ``log:a:b:n`` (geomspace)."""
+    parts = text.split(":")
+    try:
+        if parts[0] in ("lin", "log") and len(parts) == 4:
+            a, b, n = float(parts[1]), float(parts[2]), int(parts[3])
+            if n < 1 or (parts[0] == "log" and (a <= 0 or b <= 0)):
+                raise ValueError
+            return (np.linspace if parts[0] == "lin" else np.geomspace)(a, b, n).tolist()
+        if len(parts) == 1:
+            return [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        pass
+    raise argparse.ArgumentTypeError(
+        f"values must be a,b,c or lin:A:B:N or log:A:B:N (0 < A, B for log), got {text!r}"
+    )
+
+
+def _param(text):
+    """``NAME=VALUES`` (grid, see :func:`_values`) or ``NAME=uniform:A:B`` / ``NAME=loguniform:A:B`` (random)."""
+    name, sep, spec = text.partition("=")
+    if not sep or not name.strip():
+        raise argparse.ArgumentTypeError(f"a parameter is NAME=VALUES (e.g. footsteps.k_feedback=lin:0:0.1:11), got {text!r}")
+    parts = spec.split(":")
+    if parts[0] in DISTRIBUTIONS:
+        if len(parts) != 3:
+            raise argparse.ArgumentTypeError(f"a random parameter is NAME={parts[0]}:LOW:HIGH, got {text!r}")
+        try:
+            low, high = float(parts[1]), float(parts[2])
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"a random parameter is NAME={parts[0]}:LOW:HIGH, got {text!r}")
+        return ("random", name.strip(), (low, high, parts[0]))
+    return ("grid", name.strip(), _values(spec))
+
+
+def _pair(text):
+    try:
+        values = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        values = ()
+    if len(values) != 2 or not all(math.isfinite(v) for v in values):
+        raise argparse.ArgumentTypeError(f"must be two comma-separated numbers, got {text!r}")
+    return values
+
+
+def _positive(kind):
+    def parse(text):
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be a positive number, got {text!r}")
+        if not value > 0:
+            raise argparse.ArgumentTypeError(f"must be a positive number, got {text!r}")
+        return value
+
+    return parse
+
+
+def add_arguments(parser):
+    """Command-line options of ``jaxmpc sweep``."""
+    parser.add_argument(
+        "--param", action="append", type=_param, default=[], metavar="NAME=VALUES",
+        help="a swept parameter leaf (repeatable): NAME is a dotted path of jaxmpc.params.Params "
+             "(footsteps.k_feedback, mpc.mu, mpc.state_weights[2], mpc.state_weights for a factor on the "
+             "whole vector, swing.apex_height, wbc.foot_kp, ...); VALUES is a,b,c or lin:A:B:N or log:A:B:N "
+             "(a grid) or uniform:A:B or loguniform:A:B (random, see --samples)",
+    )
+    parser.add_argument("--samples", type=_positive(int), default=None,
+                        help="joint draws of the random parameters (needed with uniform:/loguniform:)")
+    parser.add_argument("--sample-seed", type=int, default=0, help="seed of the random draws (default 0)")
+    parser.add_argument("--vx", type=_values, default=[0.5], help="forward speeds [m/s] (values as for --param; default 0.5)")
+    parser.add_argument("--vy", type=_values, default=[0.0], help="lateral speeds [m/s] (default 0)")
+    parser.add_argument("--wz", type=_values, default=[0.0], help="yaw rates [rad/s] (default 0)")
+    parser.add_argument("--seeds", type=_positive(int), default=1,
+                        help="seeds per run: 0..N-1, seed 0 unperturbed, others a random initial base velocity (default 1)")
+    parser.add_argument("--velocity-noise", type=_pair, default=(0.1, 0.1), metavar="LIN,ANG",
+                        help="std of a seed's initial base velocity, linear [m/s] and angular [rad/s] (default 0.1,0.1)")
+    parser.add_argument("--duration", type=_positive(float), default=5.0, help="simulated time per run [s] (default 5)")
+    parser.add_argument("--t-start", type=float, default=0.5, help="rest before the command ramp [s] (default 0.5)")
+    parser.add_argument("--t-ramp", type=_positive(float), default=1.5, help="ramp to the command [s] (default 1.5)")
+    parser.add_argument("--window", type=_pair, default=None, metavar="T0,T1",
+                        help="time window of the tracking errors [s] (default: the second half of the run)")
+    parser.add_argument("--gait", choices=gaits.GAIT_NAMES, default="walking_trot", help="gait (default walking_trot)")
+    parser.add_argument("--friction", type=_positive(float), default=1.0, help="foot/ground friction (default 1.0)")
+    parser.add_argument("--dtype", choices=("float32", "float64"), default="float32", help="JAX dtype (default float32)")
+    parser.add_argument("--chunk", type=_positive(int), default=1024, help="runs simulated at once (default 1024)")
+    parser.add_argument("--max-chunks", type=_positive(int), default=None,
+                        help="stop after this many chunks (a rerun resumes; default: all)")
+    parser.add_argument("--out", default="sweep", help="output folder: results.csv, config.json, plots (default ./sweep)")
+    parser.add_argument("--format", choices=("csv", "parquet"), default="csv",
+                        help="results format: csv (always written as the sweep goes) or parquet (also written at the end)")
+    parser.add_argument("--plots-only", action="store_true", help="only draw the plots from the results in --out")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def spec_from_args(args) -> SweepSpec:
+    """The :class:`SweepSpec` of parsed ``jaxmpc sweep`` arguments."""
+    axes = []
+    for kind, name, value in args.param:
+        axes.append(grid_axis(name, value) if kind == "grid" else random_axis(name, *value))
+    commands = tuple(itertools.product(args.vx, args.vy, args.wz))
+    return SweepSpec(axes=tuple(axes), commands=commands, seeds=tuple(range(args.seeds)),
+                     samples=args.samples, sample_seed=args.sample_seed)
+
+
+def config_from_args(args) -> SweepConfig:
+    """The :class:`SweepConfig` of parsed ``jaxmpc sweep`` arguments."""
+    return SweepConfig(duration=args.duration, gait=args.gait, friction=args.friction, t_start=args.t_start,
+                       t_ramp=args.t_ramp, velocity_noise=tuple(args.velocity_noise),
+                       window=None if args.window is None else tuple(args.window), dtype=args.dtype)
+
+
+def _summary(results: pd.DataFrame) -> dict:
+    if results.empty:
+        return {}
+    return dict(
+        fallen_fraction=float(results.fallen.astype(float).mean()),
+        vx_error_mean=float(results.vx_error.mean()),
+        vx_error_median=float(results.vx_error.median()),
+        qp_failures_total=int(results.qp_failures.sum()),
+        tau_peak_max=float(results.tau_peak.max()),
+        energy_mean=float(results.energy.mean()),
+    )
+
+
+def run(args) -> dict:
+    """Run (or resume) the sweep, draw its plots, print a summary; return the figures.
+
+    Returns a dict with the figures of :func:`run_sweep` (absent with
+    ``--plots-only``), ``rows`` (runs in the results file), ``plots`` (paths),
+    ``summary`` (fall fraction, mean and median vx error, QP failures, peak
+    torque, mean energy over every row), the device and the JAX version.
+    """
+    if args.dtype == "float64":
+        jax.config.update("jax_enable_x64", True)
+    figures = {}
+    if not args.plots_only:
+        t0 = time.perf_counter()
+        figures.update(run_sweep(spec_from_args(args), args.out, config_from_args(args), chunk_size=args.chunk,
+                                 max_chunks=args.max_chunks, progress=not args.no_progress))
+        figures["wall_seconds"] = time.perf_counter() - t0
+    path = os.path.join(args.out, RESULTS_FILE)
+    if not os.path.exists(path):
+        raise ValueError(f"--plots-only: no {RESULTS_FILE} in {args.out}")
+    results = load_results(path)
+    if args.format == "parquet":
+        results.to_parquet(os.path.join(args.out, "results.parquet"), index=False)
+    figures["rows"] = len(results)
+    figures["plots"] = plot_results(results, args.out)
+    figures["summary"] = _summary(results)
+    device = jax.devices()[0]
+    figures["device"] = f"{device.platform}:{device.device_kind}"
+    figures["jax_version"] = jax.__version__
+
+    print(f"results            {path} ({figures['rows']} rows)")
+    if "runs" in figures:
+        print(f"runs               {figures['runs']} (skipped {figures['skipped']}, computed {figures['computed']}, "
+              f"remaining {figures['remaining']})")
+        print(f"chunks             {figures['chunks']} of {figures['chunk_size']} runs")
+        print(f"compile time [s]   {figures['compile_seconds']:.2f}")
+        print(f"run time [s]       {figures['run_seconds']:.2f}")
+        print(f"wall time [s]      {figures['wall_seconds']:.2f}")
+        if figures["robot_seconds_per_second"]:
+            print(f"robot-s per s      {figures['robot_seconds_per_second']:.1f}")
+    for k, v in figures["summary"].items():
+        print(f"{k:<18} {v:.4g}")
+    for p in figures["plots"]:
+        print(f"plot               {p}")
+    return figures
