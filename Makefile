@@ -1,10 +1,12 @@
 # Two commands set up a fresh machine and run the project:
 #   make demo   create .venv if missing, install jaxmpc with pinned dependencies, run `jaxmpc walk`
-#   make test   the same set-up, then the test suite
+#   make test   the same set-up, then the test suite (with TSID itself as a reference, from .venv-tsid)
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+TSID_VENV := .venv-tsid
+TSID_STAMP := $(TSID_VENV)/.installed
 export JAX_COMPILATION_CACHE_DIR := $(CURDIR)/.jax_cache
 export JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS := 1
 
@@ -16,13 +18,18 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet -e '.[test]'
 	touch $(STAMP)
 
+$(TSID_STAMP): requirements-tsid.txt
+	test -x $(TSID_VENV)/bin/python || $(PYTHON) -m venv $(TSID_VENV)
+	$(TSID_VENV)/bin/python -m pip install --quiet -r requirements-tsid.txt
+	touch $(TSID_STAMP)
+
 setup: $(STAMP)
 
 demo: setup
 	$(BIN)/jaxmpc walk
 
-test: setup
-	$(BIN)/pytest -q
+test: setup $(TSID_STAMP)
+	JAXMPC_TSID_PYTHON=$(CURDIR)/$(TSID_VENV)/bin/python $(BIN)/pytest -q
 
 clean:
-	rm -rf $(VENV) .jax_cache .pytest_cache
+	rm -rf $(VENV) $(TSID_VENV) .jax_cache .pytest_cache
