@@ -263,11 +263,11 @@ class _Solver:
         cfg = self.settings
         it0 = (st.x, st.z, st.y, st.Ax, st.Px)
 
-        def body(_, it):
-            return self.step(it, st.rho, st.factor)
+        def body(_, carry):
+            it, _prev = carry
+            return self.step(it, st.rho, st.factor), it
 
-        prev = lax.fori_loop(0, cfg.check_every - 1, body, it0)
-        it = self.step(prev, st.rho, st.factor)
+        it, prev = lax.fori_loop(0, cfg.check_every, body, (it0, it0))
         x, z, y, ax, px = it
         iterations = st.iterations + cfg.check_every
         res = self.residuals(x, z, y, ax, px)

@@ -72,17 +72,19 @@ def ruiz(P, q, A, passes):
     n = q.shape[0]
     m = A.shape[0]
     P, q, A = (lax.stop_gradient(v) for v in (P, q, A))
-    s = identity_scaling(n, m, q.dtype)
-    for _ in range(passes):
-        col = jnp.maximum(P.abs_col_max(), A.abs_col_max())
+
+    def one_pass(_, carry):
+        Ps, qs, As, s = carry
+        col = jnp.maximum(Ps.abs_col_max(), As.abs_col_max())
         d = 1.0 / jnp.sqrt(_limit(col))
-        e = 1.0 / jnp.sqrt(_limit(A.abs_row_max()))
-        P = P.scale(d, d)
-        A = A.scale(e, d)
-        q = d * q
-        cost = jnp.maximum(jnp.mean(P.abs_col_max()), jnp.max(jnp.abs(q)))
+        e = 1.0 / jnp.sqrt(_limit(As.abs_row_max()))
+        Ps = Ps.scale(d, d)
+        As = As.scale(e, d)
+        qs = d * qs
+        cost = jnp.maximum(jnp.mean(Ps.abs_col_max()), jnp.max(jnp.abs(qs)))
         gamma = 1.0 / _limit(cost)
-        P = P.scale(gamma * jnp.ones_like(d), jnp.ones_like(d))
-        q = gamma * q
-        s = Scaling(D=s.D * d, E=s.E * e, c=s.c * gamma)
-    return s
+        Ps = Ps.scale(gamma * jnp.ones_like(d), jnp.ones_like(d))
+        return Ps, gamma * qs, As, Scaling(D=s.D * d, E=s.E * e, c=s.c * gamma)
+
+    init = (P, q, A, identity_scaling(n, m, q.dtype))
+    return lax.fori_loop(0, passes, one_pass, init)[3]
