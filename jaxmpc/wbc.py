@@ -177,7 +177,10 @@ class Output:
       forces: (4, 3) the QP's contact forces, world frame [N] (zero for swing
         feet).
       qp_status: the ADMM solver's status code (:mod:`jaxmpc.qp`).
+      qp_iterations: ADMM iterations run.
       polished: whether the polished (exact active-set) solution was kept.
+      qp_x, qp_y: (24,), (44,) the QP's primal and dual solution, the warm
+        start of the next step (``control(..., warm_start=(qp_x, qp_y))``).
       saturated: (12,) QP torques beyond the torque limit (by more than
         ``SATURATION_TOLERANCE``, relative).
       safety: whether the damping controller took over.
@@ -189,7 +192,10 @@ class Output:
     accelerations: jnp.ndarray
     forces: jnp.ndarray
     qp_status: jnp.ndarray
+    qp_iterations: jnp.ndarray
     polished: jnp.ndarray
+    qp_x: jnp.ndarray
+    qp_y: jnp.ndarray
     saturated: jnp.ndarray
     safety: jnp.ndarray
     safety_reasons: jnp.ndarray
@@ -460,7 +466,7 @@ def _all_finite(tree):
     return jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree_util.tree_leaves(tree)]))
 
 
-def control(model, params: WBCParams, q, v, command: Command, q_posture, **qp_settings) -> Output:
+def control(model, params: WBCParams, q, v, command: Command, q_posture, warm_start=None, **qp_settings) -> Output:
     """One step of the whole-body controller for one robot (``vmap`` for batches).
 
     Args:
@@ -469,13 +475,16 @@ def control(model, params: WBCParams, q, v, command: Command, q_posture, **qp_se
       q, v: state (19,), (18,) in :mod:`jaxmpc.rbd`'s convention.
       command: the step's references (:class:`Command`).
       q_posture: (12,) posture target ``q0`` [rad].
+      warm_start: ``(qp_x, qp_y)`` of an earlier :class:`Output` (the previous
+        control step), or None to start the ADMM from zero. The polish step
+        makes the result independent of the start whenever it succeeds.
       **qp_settings: passed to :func:`jaxmpc.qp.solve`.
 
     Returns:
       An :class:`Output`.
 
     Raises:
-      ValueError: if a shape is wrong.
+      ValueError: if a shape is wrong (inputs or warm start).
     """
     _check_inputs(model, q, v, command, q_posture)
     dtype = jnp.result_type(q, v)
@@ -486,7 +495,17 @@ def control(model, params: WBCParams, q, v, command: Command, q_posture, **qp_se
     command_safe = jax.tree_util.tree_map(lambda x: jnp.where(finite, x, 0), command)
 
     problem = build_problem(model, params, q_safe, v_safe, command_safe, q_posture)
-    result = qp_solver.solve(problem.P, problem.c, problem.A, problem.l, problem.u, **qp_settings)
+    x0 = y0 = None
+    if warm_start is not None:
+        x0, y0 = warm_start
+        if jnp.shape(x0) != (N_VARIABLES,) or jnp.shape(y0) != (N_ROWS,):
+            raise ValueError(
+                f"warm_start must be (qp_x (24,), qp_y (44,)) of an earlier Output, got shapes "
+                f"{jnp.shape(x0)} and {jnp.shape(y0)}"
+            )
+        usable = finite & jnp.all(jnp.isfinite(x0)) & jnp.all(jnp.isfinite(y0))
+        x0, y0 = jnp.where(usable, x0, 0), jnp.where(usable, y0, 0)
+    result = qp_solver.solve(problem.P, problem.c, problem.A, problem.l, problem.u, x0=x0, y0=y0, **qp_settings)
     z_pol, y_pol, polished = polish(problem, result.x, result.y)
     z = jnp.where(polished, z_pol, result.x)
     y = jnp.where(polished, y_pol, result.y)
@@ -506,7 +525,10 @@ def control(model, params: WBCParams, q, v, command: Command, q_posture, **qp_se
         accelerations=dv,
         forces=f,
         qp_status=result.status,
+        qp_iterations=result.iterations,
         polished=polished,
+        qp_x=z,
+        qp_y=y,
         saturated=saturated,
         safety=safety,
         safety_reasons=reasons,

@@ -90,14 +90,6 @@ def batched_control(model, params):
 
 
 @pytest.fixture(scope="module")
-def single_control(model):
-    def one(params, q, v, command):
-        return wbc.control(model, params, q, v, command, jnp.asarray(Q_POSTURE))
-
-    return jax.jit(one)
-
-
-@pytest.fixture(scope="module")
 def build(model):
     def one(params, q, v, command):
         return wbc.build_problem(model, params, q, v, command, jnp.asarray(Q_POSTURE))
@@ -210,7 +202,7 @@ def test_polish_rejects_an_infeasible_problem(build, polish, params, cases):
     """With 1 mN m of torque the legs cannot carry the robot: no polished point
     passes the checks."""
     case = next(c for c in cases if c["stance"].all())
-    weak = params.replace(torque_limit=jnp.asarray(1e-3))
+    weak = params.replace(torque_limit=jnp.asarray(1e-3, jnp.float64))
     problem = build(weak, jnp.asarray(case["q"]), jnp.asarray(case["v"]), to_command(case))
     _, _, ok = polish(problem, jnp.zeros(wbc.N_VARIABLES), jnp.zeros(wbc.N_ROWS))
     assert not bool(ok)
@@ -279,7 +271,7 @@ def test_limits_switch_to_damping(batched_control, batch_inputs, batch_output, p
     np.testing.assert_array_equal(np.asarray(out.torques)[others], np.asarray(batch_output.torques)[others])
 
 
-def test_standing_still_in_mujoco(model, params, single_control):
+def test_standing_still_in_mujoco(model, params):
     """Four feet down, f_ref = m g / 4 each: the robot stays put for 2 s of
     CPU MuJoCo (1 ms steps), base drift under 1 mm.
 
@@ -291,6 +283,7 @@ def test_standing_still_in_mujoco(model, params, single_control):
     references and no MPC, the default 50:1 force/posture weighting leaves a
     slowly unstable pitch/surge mode, growth about e^{2.4 t} in a rigid-contact
     simulation of the same model; from rest it stays far below 1 mm in 2 s.)
+    Each step warm-starts the ADMM from the previous one.
     """
     import mujoco
 
@@ -300,11 +293,14 @@ def test_standing_still_in_mujoco(model, params, single_control):
     data = mujoco.MjData(mj)
     mujoco.mj_resetDataKeyframe(mj, data, mj.key("standing").id)
     mujoco.mj_forward(mj, data)
-    weight = float(rbd.total_mass(model)) * 9.81
+    weight = rbd.total_mass(model) * 9.81
     zeros = jnp.zeros((4, 3))
 
-    def command(feet):
-        return wbc.Command(
+    @jax.jit
+    def step(p, qpos, qvel, anchors, hold, warm):
+        q, v = rbd.from_mujoco(qpos, qvel)
+        feet = jnp.where(hold, anchors, rbd.frame_placement(model, q, FOOT_FRAMES)[1])
+        command = wbc.Command(
             contacts=jnp.ones(4),
             forces=zeros.at[:, 2].set(weight / 4),
             contact_positions=feet,
@@ -312,23 +308,21 @@ def test_standing_still_in_mujoco(model, params, single_control):
             foot_velocities=zeros,
             foot_accelerations=zeros,
         )
-
-    def step(p, anchors=None):
-        q, v = rbd.from_mujoco(jnp.asarray(data.qpos), jnp.asarray(data.qvel))
-        feet = rbd.frame_placement(model, q, FOOT_FRAMES)[1] if anchors is None else anchors
-        out = single_control(p, q, v, command(feet))
-        assert not bool(out.safety), int(out.safety_reasons)
-        data.ctrl[:] = np.asarray(out.torques)
-        mujoco.mj_step(mj, data)
-        return feet
+        return wbc.control(model, p, q, v, command, jnp.asarray(Q_POSTURE), warm_start=warm), feet
 
     settle = params.replace(force_weight=params.posture_weight)
-    for _ in range(1500):
-        step(settle)
-    anchors = step(params)
-    base0 = data.qpos[:3].copy()
+    warm = (jnp.zeros(wbc.N_VARIABLES), jnp.zeros(wbc.N_ROWS))
+    anchors = zeros
     drift = 0.0
-    for _ in range(2000):
-        step(params, anchors)
-        drift = max(drift, float(np.linalg.norm(data.qpos[:3] - base0)))
+    for k in range(3500):
+        hold = k > 1500
+        out, feet = step(params if k >= 1500 else settle, data.qpos, data.qvel, anchors, hold, warm)
+        assert not bool(out.safety), int(out.safety_reasons)
+        if k == 1500:
+            anchors, base0 = feet, data.qpos[:3].copy()
+        warm = (out.qp_x, out.qp_y)
+        data.ctrl[:] = np.asarray(out.torques)
+        mujoco.mj_step(mj, data)
+        if hold:
+            drift = max(drift, float(np.linalg.norm(data.qpos[:3] - base0)))
     assert drift < 1e-3, drift
