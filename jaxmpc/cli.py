@@ -2,6 +2,8 @@
 
 Subcommands:
   walk    the main job: N robots on MJX follow a velocity profile.
+  sweep   parallel sweeps over parameter leaves, commands and seeds.
+  tune    gradient tuning of parameter leaves (optax) through the closed loop.
   view    open a rerun recording.
   bench   benchmarks (``jaxmpc bench --help`` lists them).
 
@@ -19,6 +21,12 @@ import sys
 import numpy as np
 
 __all__ = ["main", "build_parser"]
+
+COMMANDS = {
+    "sweep": ("sims.sweep", "parallel sweeps of parameter leaves x commands x seeds (CSV, plots, resumable)"),
+    "tune": ("sims.tuning", "gradient tuning of parameter leaves with optax through the closed loop"),
+}
+"""``jaxmpc NAME`` -> (module with ``add_arguments`` and ``run``, help line)."""
 
 BENCHMARKS = {
     "rbd": "jaxmpc.benchmarks.rbd",
@@ -98,6 +106,12 @@ def build_parser():
 
     view = sub.add_parser("view", help="open a rerun recording (.rrd) in the rerun viewer")
     view.add_argument("path", help="the .rrd file")
+
+    for name, (module, help_line) in COMMANDS.items():
+        c = sub.add_parser(name, help=help_line)
+        importlib.import_module(module).add_arguments(c)
+        if not any(a.dest == "json" for a in c._actions):
+            c.add_argument("--json", metavar="PATH", help="also write the figures as JSON to PATH")
 
     bench = sub.add_parser("bench", help="benchmarks: " + ", ".join(BENCHMARKS))
     bench_sub = bench.add_subparsers(dest="benchmark", required=True, parser_class=_Parser)
@@ -205,6 +219,13 @@ def _bench(args):
     return 0
 
 
+def _command(args):
+    mod = importlib.import_module(COMMANDS[args.command][0])
+    figures = mod.run(args)
+    _write_json(args.json, figures)
+    return 0
+
+
 def main(argv=None):
     """Entry point of the ``jaxmpc`` command."""
     parser = build_parser()
@@ -214,6 +235,8 @@ def main(argv=None):
             return _walk(args)
         if args.command == "view":
             return _view(args)
+        if args.command in COMMANDS:
+            return _command(args)
         return _bench(args)
     except ValueError as e:
         print(f"jaxmpc {args.command}: error: {e}", file=sys.stderr)
