@@ -54,6 +54,8 @@ Public names:
   load_results(path)                the finished runs of a results file.
   run_sweep(spec, out_dir, ...)     the sweep, chunk by chunk, resumable.
   plot_results(results, out_dir)    heatmaps and line plots as PNG.
+  parse_values(text)                a value list of the command line.
+  spec_from_args, config_from_args  parsed arguments -> SweepSpec, SweepConfig.
   add_arguments(parser), run(args)  the ``jaxmpc sweep`` command line.
 """
 
@@ -96,6 +98,9 @@ __all__ = [
     "load_results",
     "run_sweep",
     "plot_results",
+    "parse_values",
+    "spec_from_args",
+    "config_from_args",
     "add_arguments",
     "run",
 ]
@@ -576,7 +581,8 @@ def run_sweep(spec: SweepSpec, out_dir, config: SweepConfig = SweepConfig(), chu
       ``compile_seconds``, ``run_seconds`` (simulation after compilation,
       including the host's metrics and writes), ``robot_seconds_per_second``
       (simulated robot-seconds per wall second of ``run_seconds``) and
-      ``results`` (the file's path).
+      ``results`` (the file's path). ``height_error`` is measured against the
+      base parameters' ``robot.height``, also where a sweep varies it.
 
     Raises:
       ValueError: for a bad spec or config (see :func:`make_runs`,
@@ -758,7 +764,7 @@ def plot_results(results: pd.DataFrame, out_dir, columns=None) -> list:
 # ---------------------------------------------------------------- command line
 
 
-def _values(text):
+def parse_values(text):
     """A value list: ``a,b,c``, ``lin:a:b:n`` (linspace) or ``log:a:b:n`` (geomspace)."""
     parts = text.split(":")
     try:
@@ -777,7 +783,7 @@ def _values(text):
 
 
 def _param(text):
-    """``NAME=VALUES`` (grid, see :func:`_values`) or ``NAME=uniform:A:B`` / ``NAME=loguniform:A:B`` (random)."""
+    """``NAME=VALUES`` (grid, see :func:`parse_values`) or ``NAME=uniform:A:B`` / ``NAME=loguniform:A:B`` (random)."""
     name, sep, spec = text.partition("=")
     if not sep or not name.strip():
         raise argparse.ArgumentTypeError(f"a parameter is NAME=VALUES (e.g. footsteps.k_feedback=lin:0:0.1:11), got {text!r}")
@@ -790,7 +796,7 @@ def _param(text):
         except ValueError:
             raise argparse.ArgumentTypeError(f"a random parameter is NAME={parts[0]}:LOW:HIGH, got {text!r}")
         return ("random", name.strip(), (low, high, parts[0]))
-    return ("grid", name.strip(), _values(spec))
+    return ("grid", name.strip(), parse_values(spec))
 
 
 def _pair(text):
@@ -828,9 +834,9 @@ def add_arguments(parser):
     parser.add_argument("--samples", type=_positive(int), default=None,
                         help="joint draws of the random parameters (needed with uniform:/loguniform:)")
     parser.add_argument("--sample-seed", type=int, default=0, help="seed of the random draws (default 0)")
-    parser.add_argument("--vx", type=_values, default=[0.5], help="forward speeds [m/s] (values as for --param; default 0.5)")
-    parser.add_argument("--vy", type=_values, default=[0.0], help="lateral speeds [m/s] (default 0)")
-    parser.add_argument("--wz", type=_values, default=[0.0], help="yaw rates [rad/s] (default 0)")
+    parser.add_argument("--vx", type=parse_values, default=[0.5], help="forward speeds [m/s] (values as for --param; default 0.5)")
+    parser.add_argument("--vy", type=parse_values, default=[0.0], help="lateral speeds [m/s] (default 0)")
+    parser.add_argument("--wz", type=parse_values, default=[0.0], help="yaw rates [rad/s] (default 0)")
     parser.add_argument("--seeds", type=_positive(int), default=1,
                         help="seeds per run: 0..N-1, seed 0 unperturbed, others a random initial base velocity (default 1)")
     parser.add_argument("--velocity-noise", type=_pair, default=(0.1, 0.1), metavar="LIN,ANG",
