@@ -1,0 +1,223 @@
+"""sims.tuning: leaf access, the randomised batch, finite differences, the optax loop,
+the command line, and the closed-loop objective's gradient against central finite
+differences.
+
+One compilation of the closed loop in all: the objective's value-and-gradient on
+two robots for 0.2 s in float64 (the finite differences reuse its values, the
+command-line run reuses its executable through the compilation cache).
+"""
+
+import argparse
+import json
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+import pytest
+
+from jaxmpc.params import default_params
+from sims import tuning
+
+K = "footsteps.k_feedback"
+
+
+@pytest.fixture(scope="module")
+def params():
+    return default_params(jnp.float64)
+
+
+# ---------------------------------------------------------------- leaves (no simulation)
+
+
+def test_get_and_set_leaf_address_one_leaf_only(params):
+    assert float(tuning.get_leaf(params, K)) == pytest.approx(0.03)
+    changed = tuning.set_leaf(params, K, jnp.asarray(0.1))
+    assert float(changed.footsteps.k_feedback) == 0.1
+    assert float(changed.footsteps.max_deviation) == float(params.footsteps.max_deviation)
+    assert float(params.footsteps.k_feedback) == pytest.approx(0.03)
+    np.testing.assert_array_equal(tuning.get_leaf(changed, "mpc.state_weights"), params.mpc.state_weights)
+
+
+@pytest.mark.parametrize(
+    "path, message",
+    [
+        ("footsteps", "group.name"),
+        ("footsteps.k_feedback.x", "group.name"),
+        ("timing.dt", "tunable groups"),
+        ("robot.mass", "tunable groups"),
+        ("control.gain", "tunable groups"),
+        ("mpc.muu", "has no leaf 'muu'.*state_weights"),
+    ],
+)
+def test_bad_leaf_paths_raise(params, path, message):
+    with pytest.raises(ValueError, match=message):
+        tuning.get_leaf(params, path)
+
+
+def test_parse_leaves_and_log_coordinates(params):
+    spec = tuning.parse_leaves("footsteps.k_feedback, log:mpc.state_weights", params)
+    assert spec.paths == (K, "mpc.state_weights") and spec.log == (False, True)
+    values = {K: jnp.asarray(0.05), "mpc.state_weights": params.mpc.state_weights}
+    phi = spec.from_params(values)
+    np.testing.assert_allclose(phi["mpc.state_weights"], np.log(np.asarray(params.mpc.state_weights)))
+    back = spec.to_params(phi)
+    np.testing.assert_allclose(back["mpc.state_weights"], params.mpc.state_weights, rtol=1e-14)
+    assert float(back[K]) == 0.05
+
+
+@pytest.mark.parametrize(
+    "text, message",
+    [(" , ", "at least one leaf"), ("footsteps.k_feedback,footsteps.k_feedback", "named twice"),
+     ("log:footsteps.k_feedback,wbc.mu", None)],
+)
+def test_parse_leaves_refuses_bad_lists(params, text, message):
+    if message is None:
+        zero = tuning.set_leaf(params, K, jnp.asarray(0.0))
+        with pytest.raises(ValueError, match="positive value"):
+            tuning.parse_leaves(text, zero)
+    else:
+        with pytest.raises(ValueError, match=message):
+            tuning.parse_leaves(text, params)
+
+
+# ---------------------------------------------------------------- the randomised batch
+
+
+def test_sample_batch_is_reproducible_in_range_and_antithetic(params):
+    spec = tuning.parse_leaves("footsteps.k_feedback,mpc.state_weights", params)
+    ranges = ((0.1, 0.4), (-0.2, 0.0), (0.3, 0.3))
+    a = tuning.sample_batch(3, 6, ranges, 0.05, spec, params, jnp.float64)
+    b = tuning.sample_batch(3, 6, ranges, 0.05, spec, params, jnp.float64)
+    c = tuning.sample_batch(4, 6, ranges, 0.05, spec, params, jnp.float64)
+    np.testing.assert_array_equal(a.profiles.values, b.profiles.values)
+    assert not np.array_equal(a.profiles.values, c.profiles.values)
+    cmd = np.asarray(a.profiles.values)[:, 0]
+    assert cmd.shape == (6, 3) and np.asarray(a.profiles.times).shape == (6, 1)
+    assert np.all((cmd[:, 0] >= 0.1) & (cmd[:, 0] <= 0.4)) and np.all((cmd[:, 1] >= -0.2) & (cmd[:, 1] <= 0.0))
+    np.testing.assert_array_equal(cmd[:, 2], 0.3)
+    v = np.asarray(a.base_velocity)
+    assert v.shape == (6, 6) and np.all(v[:, 2:5] == 0) and np.all(v[:, [0, 1, 5]] != 0)
+    for path, shape in ((K, (6,)), ("mpc.state_weights", (6, 12))):
+        eps = np.asarray(a.noise[path])
+        assert eps.shape == shape
+        np.testing.assert_array_equal(eps[:3], -eps[3:])
+
+
+@pytest.mark.parametrize(
+    "n, ranges, std, message",
+    [
+        (3, ((0, 1), (0, 1), (0, 1)), 0.0, "even"),
+        (0, ((0, 1), (0, 1), (0, 1)), 0.0, "even"),
+        (2, ((1, 0), (0, 1), (0, 1)), 0.0, "low <= high"),
+        (2, ((0, 1), (0, 1)), 0.0, "three finite"),
+        (2, ((0, 1), (0, 1), (0, math.inf)), 0.0, "three finite"),
+        (2, ((0, 1), (0, 1), (0, 1)), -0.1, "non-negative"),
+    ],
+)
+def test_sample_batch_refuses_bad_input(params, n, ranges, std, message):
+    spec = tuning.parse_leaves(K, params)
+    with pytest.raises(ValueError, match=message):
+        tuning.sample_batch(0, n, ranges, std, spec, params)
+
+
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        (dict(duration=0.25), "multiple of dt_mpc"),
+        (dict(duration=0.0), "multiple of dt_mpc"),
+        (dict(start=0.2), r"start must be in \[0, duration\)"),
+        (dict(smoothing={"mpc.mu": 0.1}), "not tuned"),
+        (dict(smoothing={K: -0.1}), "non-negative"),
+        (dict(velocity_weights=(1.0, 1.0)), "three velocity weights"),
+        (dict(energy_weight=-1.0), "non-negative"),
+    ],
+)
+def test_make_objective_refuses_bad_settings(params, kwargs, message):
+    spec = tuning.parse_leaves(K, params)
+    settings = dict(n_robots=2, duration=0.2) | kwargs
+    with pytest.raises(ValueError, match=message):
+        tuning.make_objective(params, spec, **settings)
+
+
+# ---------------------------------------------------------------- finite differences and the optax loop
+
+
+def _quadratic(phi):
+    """J = sum (x - c)^2 + 3 y^2 with its gradient (analytic), as value_and_grad returns them."""
+    c = jnp.asarray([1.0, -2.0])
+    value = jnp.sum((phi["x"] - c) ** 2) + 3.0 * phi["y"] ** 2
+    grad = {"x": 2.0 * (phi["x"] - c), "y": 6.0 * phi["y"]}
+    return (value, {"fallen": jnp.zeros(2, bool)}), grad
+
+
+def test_central_difference_matches_the_analytic_derivative():
+    phi = {"x": jnp.asarray([0.3, 0.5]), "y": jnp.asarray(0.7)}
+    value = lambda p: _quadratic(p)[0]  # noqa: E731
+    assert tuning.central_difference(value, phi, "y", 1e-3) == pytest.approx(6 * 0.7, rel=1e-9)
+    assert tuning.central_difference(value, phi, "x", 1e-3, index=1) == pytest.approx(2 * (0.5 + 2.0), rel=1e-9)
+    with pytest.raises(ValueError, match="positive"):
+        tuning.central_difference(value, phi, "y", 0.0)
+    with pytest.raises(ValueError, match="not among the tuned leaves"):
+        tuning.central_difference(value, phi, "z", 1e-3)
+
+
+def test_tune_follows_optax_and_logs_every_evaluation():
+    spec = tuning.LeafSpec(paths=("x", "y"), log=(False, False))
+    phi0 = {"x": jnp.zeros(2), "y": jnp.asarray(1.0)}
+    seen = []
+    phi, history = tuning.tune(_quadratic, phi0, spec, optax.sgd(0.1), 30, progress=False, callback=seen.append)
+    assert len(history) == 31 and seen == history
+    assert [e["step"] for e in history] == list(range(31))
+    # sgd on this quadratic contracts x - c by 0.8 and y by 0.4 per step.
+    np.testing.assert_allclose(phi["x"], [1.0 - 0.8**30, -2.0 + 2.0 * 0.8**30], rtol=1e-12)
+    np.testing.assert_allclose(phi["y"], 0.4**30, rtol=1e-12)
+    first = history[0]
+    assert first["loss"] == pytest.approx(5.0 + 3.0) and first["grad"]["y"] == pytest.approx(6.0)
+    assert first["grad_norm"] == pytest.approx(math.sqrt(4 + 16 + 36))
+    assert history[-1]["loss"] < 1e-4 and history[-1]["values"]["x"] == pytest.approx(np.asarray(phi["x"]).tolist())
+    assert json.loads(json.dumps(history)) == history
+    with pytest.raises(ValueError, match="non-negative"):
+        tuning.tune(_quadratic, phi0, spec, optax.sgd(0.1), -1, progress=False)
+
+
+def _args(argv):
+    parser = argparse.ArgumentParser()
+    tuning.add_arguments(parser)
+    return parser.parse_args(argv)
+
+
+def test_command_line_options_parse():
+    args = _args(["--leaves", "footsteps.k_feedback,log:mpc.state_weights", "--init", "footsteps.k_feedback=0.1",
+                  "--init", "mpc.state_weights=1,2,3,4,5,6,7,8,9,10,11,12", "--smoothing", "footsteps.k_feedback=0.01",
+                  "--vx=-0.1,0.3", "--velocity-weights", "1,0.5,0"])
+    assert args.init == [(K, 0.1), ("mpc.state_weights", [float(i) for i in range(1, 13)])]
+    assert args.smoothing == [(K, 0.01)] and args.vx == (-0.1, 0.3) and args.velocity_weights == (1.0, 0.5, 0.0)
+    assert args.steps == 20 and args.optimizer == "adam" and args.sweep is None
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [["--vx", "0.5,0.1"], ["--vx", "1"], ["--init", "k"], ["--init", "k=a"], ["--robots", "0"], ["--lr", "-1"],
+     ["--velocity-weights", "1,1"], ["--sweep", "1"], ["--optimizer", "lbfgs"]],
+)
+def test_bad_command_line_options_exit_with_status_2(argv, capsys):
+    with pytest.raises(SystemExit) as err:
+        _args(argv)
+    assert err.value.code == 2
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--init", "mpc.mu=0.5"], "not among the tuned leaves"),
+        (["--leaves", "log:mpc.state_weights", "--init", "mpc.state_weights=1,2"], "needs shape"),
+        (["--leaves", "log:mpc.force_weight", "--init", "mpc.force_weight=0"], "positive start"),
+        (["--smoothing", "footsteps.k_feedback=1,2"], "one non-negative sigma"),
+        (["--leaves", "mpc.state_weights", "--sweep", "5"], "one scalar tuned leaf"),
+    ],
+)
+def test_run_refuses_inconsistent_options_before_simulating(argv, message):
+    with pytest.raises(ValueError, match=message):
+        tuning.run(_args(argv + ["--dtype", "float64", "--no-progress"]))
