@@ -79,6 +79,7 @@ class ControllerState:
       anchors: (4, 3) contact anchors of the stance feet, world frame [m]:
         where each foot touched down.
       contacts: (4,) contact status of the previous control step.
+      wbc_warm: ``(qp_x, qp_y)`` of the previous whole-body QP, its warm start.
     """
 
     tick: jnp.ndarray
@@ -93,6 +94,7 @@ class ControllerState:
     swing: swing.SwingState
     anchors: jnp.ndarray
     contacts: jnp.ndarray
+    wbc_warm: tuple
 
 
 @pytree_dataclass
@@ -181,6 +183,7 @@ def init_state(params: Params, measurement: Measurement, gait: gaits.Gait) -> Co
         swing=swing.init_swing_state(feet),
         anchors=feet,
         contacts=contacts[0],
+        wbc_warm=(jnp.zeros(wbc.N_VARIABLES, dtype), jnp.zeros(wbc.N_ROWS, dtype)),
     )
 
 
@@ -275,7 +278,7 @@ def control_step(params: Params, state: ControllerState, measurement: Measuremen
         foot_velocities=swing_cmd.velocity,
         foot_accelerations=swing_cmd.acceleration,
     )
-    out = wbc.control(params.model, params.wbc, q, v, cmd, params.robot.q0[7:])
+    out = wbc.control(params.model, params.wbc, q, v, cmd, params.robot.q0[7:], warm_start=state.wbc_warm)
     tick = state.tick + 1
     rolled = gaits.roll(state.gait, timing)
     end_of_step = tick % timing.k_mpc == 0
@@ -286,6 +289,7 @@ def control_step(params: Params, state: ControllerState, measurement: Measuremen
         swing=swing_state,
         anchors=anchors,
         contacts=phase.contact,
+        wbc_warm=(out.qp_x, out.qp_y),
     )
     diag = Diagnostics(
         contacts=phase.contact,
