@@ -33,6 +33,8 @@ Inputs follow eqs. 32-47: ``x0`` is the current state in the local frame
 (1 = stance) during step ``k = 0..n-1``, the step whose force is ``f_k``.
 """
 
+import functools
+
 import numpy as np
 
 import jax
@@ -93,6 +95,24 @@ handed on are the fallback."""
 STATUS_SOLVER_FAILED = 4
 """The solver did not converge (or produced non-finite numbers): the forces
 handed on are the fallback; the solver's own code is in ``qp_status``."""
+
+
+def _highest_precision(fn):
+    """Trace ``fn`` with full float32 matrix products.
+
+    GPUs otherwise multiply float32 matrices in TF32 (about 1e-3 relative
+    error), which the condensed QP does not tolerate: measured on an H100
+    with the default precision, 5-10 % of sampled walking problems ended
+    with non-finite ADMM iterates, against none with full precision (which
+    also ran 3.5 times faster, as the iterations converge).
+    """
+
+    @functools.wraps(fn)
+    def wrapped(*args, **kwargs):
+        with jax.default_matmul_precision("highest"):
+            return fn(*args, **kwargs)
+
+    return wrapped
 
 
 @pytree_dataclass
@@ -352,6 +372,7 @@ def _lever_points(problem):
     return states[:, :3], states[:, 5]
 
 
+@_highest_precision
 def input_matrices(problem):
     """B_k of eq. 75 for k = 0..n-1, shape (n, 12, 12).
 
@@ -400,6 +421,7 @@ def _row_bounds(f_max, n, dtype):
     return lower.reshape(-1), jnp.zeros(n * N_FEET * N_CONE, dtype)
 
 
+@_highest_precision
 def seed_qp(problem: CentroidalProblem, params: MPCParams) -> SeedQP:
     """The seed's sparse QP, eqs. 70-83, as dense arrays.
 
@@ -482,6 +504,7 @@ def _horizon_sums(n):
     return lag, after, lag @ lag.T, after @ after.T
 
 
+@_highest_precision
 def condensed_qp(problem: CentroidalProblem, params: MPCParams) -> CondensedQP:
     """The seed's QP with the states eliminated, over the forces only.
 
@@ -525,6 +548,7 @@ def condensed_qp(problem: CentroidalProblem, params: MPCParams) -> CondensedQP:
     return CondensedQP(H=h, q=q, constant=constant, cone=g_blocks, l=lower, u=upper)
 
 
+@_highest_precision
 def rollout(problem: CentroidalProblem, forces):
     """States X_1..X_n of eq. 67 under the forces (n, 4, 3), shape (n, 12)."""
     a = state_matrix(problem.dt, problem.x0.dtype)
@@ -599,6 +623,7 @@ def _status(valid, converged, supported):
     ).astype(jnp.int32)
 
 
+@_highest_precision
 def solve(problem: CentroidalProblem, params: MPCParams, warm=None, *, settings=None, axis_name=None, **overrides):
     """One MPC call: build the condensed QP, solve it with ADMM, hand on f_0
     and X_1 (section 9).
