@@ -28,7 +28,8 @@ from sims import sweep  # noqa: E402
 K_LEAF = "footsteps.k_feedback"
 
 
-def main(argv=None):
+def parse_args(argv=None):
+    """The sweep's arguments: those of ``jaxmpc sweep`` with this sweep's defaults, plus ``--k`` and ``--json``."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sweep.add_arguments(parser)
     parser.add_argument("--k", type=sweep.parse_values, default=np.linspace(0.0, 0.1, 16).tolist(),
@@ -43,6 +44,11 @@ def main(argv=None):
     if any(name == K_LEAF for _, name, _ in args.param):
         parser.error(f"k is set by --k, not --param {K_LEAF}=...")
     args.param = [("grid", K_LEAF, args.k)] + args.param
+    return args
+
+
+def main(argv=None):
+    args = parse_args(argv)
     try:
         figures = sweep.run(args)
     except ValueError as e:

@@ -580,7 +580,8 @@ def run_sweep(spec: SweepSpec, out_dir, config: SweepConfig = SweepConfig(), chu
       ``computed`` (this call), ``remaining``, ``chunks``, ``chunk_size``,
       ``compile_seconds``, ``run_seconds`` (simulation after compilation,
       including the host's metrics and writes), ``robot_seconds_per_second``
-      (simulated robot-seconds per wall second of ``run_seconds``) and
+      (computed runs times their duration per second of ``run_seconds``;
+      padding does not count) and
       ``results`` (the file's path). ``height_error`` is measured against the
       base parameters' ``robot.height``, also where a sweep varies it.
 
@@ -658,7 +659,7 @@ def run_sweep(spec: SweepSpec, out_dir, config: SweepConfig = SweepConfig(), chu
         chunk_size=size,
         compile_seconds=compile_s,
         run_seconds=run_s,
-        robot_seconds_per_second=(chunks * size * config.duration / run_s) if run_s > 0 else None,
+        robot_seconds_per_second=(computed * config.duration / run_s) if run_s > 0 else None,
         results=path,
     )
 

@@ -350,3 +350,29 @@ def test_plots_from_existing_results_through_the_command_line(swept, capsys):
         assert os.path.getsize(p) > 10_000
     assert figures["summary"]["fallen_fraction"] == 0.0
     assert "heatmap.png" in capsys.readouterr().out
+
+
+
+def _sweep_k():
+    import importlib.util
+
+    path = os.path.join(os.path.dirname(__file__), "..", "experiments", "sweep_k.py")
+    spec = importlib.util.spec_from_file_location("sweep_k", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_sweep_k_script_sweeps_4096_runs_and_plots_existing_results(params, swept, tmp_path, capsys):
+    script = _sweep_k()
+    args = script.parse_args([])
+    runs = sweep.make_runs(sweep.spec_from_args(args), params)
+    assert len(runs) == 4096 and sweep.config_from_args(args).duration == 5.0
+    np.testing.assert_allclose(np.unique(runs["footsteps.k_feedback"]), np.linspace(0, 0.1, 16))
+    np.testing.assert_allclose(np.unique(runs.vx), np.linspace(0, 1.0, 16))
+    with pytest.raises(SystemExit):
+        script.parse_args(["--param", "footsteps.k_feedback=0.1"])
+    assert "set by --k" in capsys.readouterr().err
+    out = tmp_path / "figures.json"
+    assert script.main(["--out", str(swept["out"]), "--plots-only", "--json", str(out)]) == 0
+    assert json.loads(out.read_text())["rows"] == len(swept["results"])
