@@ -101,6 +101,19 @@ class BlockDiagonal:
 
     blocks: jnp.ndarray
 
+    @classmethod
+    def from_dense(cls, matrix, count):
+        """The ``count`` diagonal blocks of a dense matrix whose rows and
+        columns split evenly into ``count`` blocks (entries off the blocks
+        are dropped)."""
+        rows, cols = matrix.shape
+        if rows % count or cols % count:
+            raise ValueError(f"a {rows} x {cols} matrix does not split into {count} diagonal blocks")
+        r, c = rows // count, cols // count
+        k = jnp.arange(count)
+        blocks = matrix.reshape(count, r, count, c)[k, :, k, :]
+        return cls(blocks)
+
     @property
     def shape(self):
         k, r, c = self.blocks.shape
@@ -176,6 +189,21 @@ class BlockBidiagonal:
 
     diag: jnp.ndarray
     sub: jnp.ndarray
+
+    @classmethod
+    def from_dense(cls, matrix, stages):
+        """The stage blocks of a dense matrix whose rows and columns split
+        evenly into ``stages`` (entries outside the two block diagonals are
+        dropped)."""
+        rows, cols = matrix.shape
+        if rows % stages or cols % stages:
+            raise ValueError(f"a {rows} x {cols} matrix does not split into {stages} stages")
+        r, s = rows // stages, cols // stages
+        tiles = matrix.reshape(stages, r, stages, s)
+        k = jnp.arange(stages)
+        diag = tiles[k, :, k, :]
+        sub = tiles[k, :, jnp.maximum(k - 1, 0), :].at[0].set(0)
+        return cls(diag=diag, sub=sub)
 
     @property
     def shape(self):
