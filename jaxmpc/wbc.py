@@ -1,14 +1,15 @@
 """Whole-body controller: the inverse dynamics of seed section 10, in JAX.
 
-The controller turns the MPC's contact forces ``f0`` (eq. 84's first force
-vector) and the foot trajectory generator's swing references (section 4) into
-joint torques, as the original did with TSID's
+The controller turns the MPC's contact forces ``f0`` (section 9, brought from
+the local to the world frame) and the foot trajectory generator's swing
+references (section 4) into joint torques, as the original did with TSID's
 ``InverseDynamicsFormulationAccForce``. The tasks are those of section 10:
 
 * a **contact** task per stance foot: a hard point contact, the foot's
   world acceleration ``J_i dv + Jdot_i v = kp_c (p_i* - p_i) - kd_c v_i``
-  towards its anchor ``p_i*``, with the force in a friction pyramid
-  (``|f_x|, |f_y| <= mu f_z``) and ``f_min <= f_z <= f_max``;
+  towards its anchor ``p_i*``, with the force in the friction pyramid of
+  eq. 64 (``|f_x|, |f_y| <= mu f_z``) and ``f_min <= f_z <= f_max`` (eqs.
+  65-66 with TSID's ``f_min > 0``);
 * a **force** task per stance foot: ``w_f |f_i - f0_i|^2``;
 * a **3D tracking** task per swing foot: ``w_foot |J_i dv + Jdot_i v -
   a_i*|^2`` with ``a_i* = acc* + kp (pos* - p_i) + kd (vel* - v_i)``, and zero
@@ -43,8 +44,9 @@ joint damping controller ``tau = -kd v_j`` when the state, the references or
 the torques are not finite, when ``|q_j|`` exceeds ``safety_q_limit`` (per
 leg joint) or ``|v_j|`` exceeds ``safety_v_limit``, when two or more torques
 saturate (exceed the torque bound, which the QP itself enforces: a torque at
-the bound is not saturation), or when the QP was not solved; ``Output.safety`` says so and
-``Output.safety_reasons`` says why (``SAFETY_*`` bits). Non-finite inputs are
+the bound is not saturation), or when the QP was not solved;
+``Output.safety`` says so and ``Output.safety_reasons`` says why
+(``SAFETY_*`` bits). Non-finite inputs are
 replaced (double ``where``) before the QP, so that robot's QP is well posed
 and no NaN reaches the other robots of a batch or any gradient.
 
@@ -65,9 +67,6 @@ from jaxmpc.params import FOOT_FRAMES, WBCParams
 from jaxmpc.pytree import pytree_dataclass
 from jaxmpc.qp import linalg
 from jaxmpc.qp import status as qp_status
-
-SATURATION_TOLERANCE = 1e-3
-"""Relative excess over the torque limit that counts a torque as saturated."""
 
 __all__ = [
     "SATURATION_TOLERANCE",
@@ -110,12 +109,15 @@ SAFETY_Q_LIMIT = 2
 SAFETY_V_LIMIT = 4
 """A joint speed exceeded ``WBCParams.safety_v_limit``."""
 SAFETY_SATURATION = 8
-"""Two or more torques were at (or beyond) ``WBCParams.torque_limit``."""
+"""Two or more QP torques were beyond ``WBCParams.torque_limit``."""
 SAFETY_QP_FAILED = 16
 """Neither the ADMM solver nor the polish step solved the QP."""
 
 POLISH_ROUNDS = 2
 """Active-set solves of :func:`polish`: the ADMM's set, then one correction."""
+
+SATURATION_TOLERANCE = 1e-3
+"""Relative excess over the torque limit that counts a torque as saturated."""
 
 
 @pytree_dataclass
@@ -123,9 +125,9 @@ class Command:
     """References of one control step, world frame, feet in FL, FR, HL, HR order.
 
     Attributes:
-      contacts: (4,) stance flags (1 = stance, 0 = swing).
+      contacts: (4,) stance flags (1 = stance, 0 = swing; read as ``> 0.5``).
       forces: (4, 3) force references ``f0`` of the stance feet [N] (the
-        MPC's first forces, eq. 84).
+        MPC's first forces, section 9, in the world frame).
       contact_positions: (4, 3) anchors ``p*`` of the stance feet [m].
       foot_positions, foot_velocities, foot_accelerations: (4, 3) swing
         references from the foot trajectory generator [m, m/s, m/s^2].
@@ -149,7 +151,7 @@ class Problem:
       equality: (44,) rows that are equalities (stance contact rows).
       dv_map, dv_offset: ``dv = dv_map z + dv_offset``, (18, 24) and (18,).
       tau_map, tau_offset: ``tau = tau_map z + tau_offset``, (12, 24), (12,).
-      contacts: (4,) stance flags as 0/1 floats.
+      contacts: (4,) stance flags as 0/1 floats (``Command.contacts > 0.5``).
     """
 
     P: jnp.ndarray
@@ -202,7 +204,7 @@ class Output:
 
 
 def friction_pyramid(mu):
-    """Rows ``B`` (5, 3) of TSID's point-contact cone for the normal ``z``.
+    """Rows ``B`` (5, 3) of TSID's point-contact cone for the normal ``z`` (eq. 64).
 
     ``B f <= 0`` for the first four rows is ``|f_y| <= mu f_z`` and
     ``|f_x| <= mu f_z`` (TSID's tangents ``t1 = z x x = y``, ``t2 = z x t1 =
@@ -263,7 +265,7 @@ def build_problem(model, params: WBCParams, q, v, command: Command, q_posture) -
     J = rbd.frame_jacobian(model, q, FOOT_FRAMES)[:, :3]
     Jc = J.reshape(3 * N_FEET, model.nv)
 
-    s = jnp.asarray(command.contacts, dtype)
+    s = jnp.where(command.contacts > 0.5, 1, 0).astype(dtype)
     s3 = jnp.repeat(s, 3)
     eye = jnp.eye(N_JOINTS, dtype=dtype)
     zeros = jnp.zeros((N_JOINTS, N_JOINTS), dtype)
@@ -310,9 +312,10 @@ def build_problem(model, params: WBCParams, q, v, command: Command, q_posture) -
     friction = jnp.zeros((N_FEET, 5, N_VARIABLES), dtype)
     for i in range(N_FEET):
         friction = friction.at[i, :, N_JOINTS + 3 * i : N_JOINTS + 3 * i + 3].set(cone)
-    inf = jnp.full((N_FEET, 5), jnp.inf, dtype)
-    cone_lower = jnp.concatenate([-inf[:, :4], jnp.broadcast_to(p.f_min, (N_FEET, 1)).astype(dtype)], axis=1)
-    cone_upper = jnp.concatenate([jnp.zeros((N_FEET, 4), dtype), jnp.broadcast_to(p.f_max, (N_FEET, 1)).astype(dtype)], axis=1)
+    f_min = jnp.broadcast_to(p.f_min, (N_FEET, 1)).astype(dtype)
+    f_max = jnp.broadcast_to(p.f_max, (N_FEET, 1)).astype(dtype)
+    cone_lower = jnp.concatenate([jnp.full((N_FEET, 4), -jnp.inf, dtype), f_min], axis=1)
+    cone_upper = jnp.concatenate([jnp.zeros((N_FEET, 4), dtype), f_max], axis=1)
     stance5 = s[:, None] > 0
     stance3 = s3 > 0
 
@@ -443,7 +446,7 @@ def safety_reasons(params: WBCParams, q, v, finite_inputs, tau, saturated, solve
       q, v: state.
       finite_inputs: whether the state and references were all finite.
       tau: (12,) the QP's torques.
-      saturated: (12,) torques at or beyond the limit.
+      saturated: (12,) torques beyond the limit.
       solved: whether the QP was solved (ADMM or polish).
     """
     qj, vj = q[7:], v[6:]

@@ -186,6 +186,27 @@ def test_torques_match_tsid_reference(batch_output, cases, gains, pin_model):
     assert with_active_bounds >= 16, with_active_bounds
 
 
+def test_float32_torques(params, cases, gains, pin_model):
+    """In float32 (the GPU's precision) the polished torques of 16 states stay
+    within 1e-4 N m of the float64 reference (measured: about 1.5e-6)."""
+    pm, pd = pin_model
+    f32 = jnp.float32
+    model32 = rbd.build_model(dtype=f32)
+    params32 = jax.tree_util.tree_map(lambda x: jnp.asarray(x, f32), params)
+    subset = cases[:8] + cases[BATCH // 2 : BATCH // 2 + 8]
+    control = jax.jit(jax.vmap(lambda q, v, c: wbc.control(model32, params32, q, v, c, jnp.asarray(Q_POSTURE, f32))))
+    out = control(
+        jnp.stack([jnp.asarray(c["q"], f32) for c in subset]),
+        jnp.stack([jnp.asarray(c["v"], f32) for c in subset]),
+        stack([to_command(c, f32) for c in subset]),
+    )
+    assert out.qp_torques.dtype == f32
+    assert np.all(np.asarray(out.polished))
+    for i, case in enumerate(subset):
+        tau_ref = ref.reference_wbc(pm, pd, case, gains, hessian_regularization=0.0)[0]
+        np.testing.assert_allclose(np.asarray(out.qp_torques[i], np.float64), tau_ref, rtol=0, atol=1e-4)
+
+
 @pytest.mark.skipif("JAXMPC_TSID_PYTHON" not in os.environ, reason="set JAXMPC_TSID_PYTHON to a python with tsid")
 def test_torques_match_tsid_itself(batch_output, cases, gains, tmp_path):
     """The same cases solved by TSID (run in its own environment)."""
@@ -206,6 +227,39 @@ def test_polish_rejects_an_infeasible_problem(build, polish, params, cases):
     problem = build(weak, jnp.asarray(case["q"]), jnp.asarray(case["v"]), to_command(case))
     _, _, ok = polish(problem, jnp.zeros(wbc.N_VARIABLES), jnp.zeros(wbc.N_ROWS))
     assert not bool(ok)
+
+
+def test_polish_gradient_matches_finite_differences(build, params, cases, batch_output):
+    """Reverse-mode derivative of the polished torques with respect to the
+    QP's cost and bounds (what the force references, states and gains feed)
+    equals central differences; the active set is that of the start point
+    (the controller's solution of a case with active inequality rows)."""
+    multipliers = np.abs(np.asarray(batch_output.qp_y)[:, wbc.FRICTION_ROWS.start :])
+    k = int(np.argmax(np.any(multipliers > 1e-9, axis=1)))
+    assert np.any(multipliers[k] > 1e-9)
+    case = cases[k]
+    problem = build(params, jnp.asarray(case["q"]), jnp.asarray(case["v"]), to_command(case))
+    start, y_start = batch_output.qp_x[k], batch_output.qp_y[k]
+    weights = jnp.linspace(-1.0, 1.0, 12)
+
+    def loss(c, l, u):
+        p = problem.replace(c=c, l=l, u=u)
+        z, _, _ = wbc.polish(p, start, y_start)
+        return weights @ wbc.decode(p, z)[2]
+
+    grads = jax.jit(jax.grad(loss, argnums=(0, 1, 2)))(problem.c, problem.l, problem.u)
+    assert all(np.all(np.isfinite(np.asarray(g))) for g in grads)
+    value = jax.jit(loss)
+    rng = np.random.default_rng(3)
+    finite_rows = np.isfinite(np.asarray(problem.l)) & np.isfinite(np.asarray(problem.u))
+    data = (problem.c, problem.l, problem.u)
+    eps = 1e-6
+    for i, (x, g) in enumerate(zip(data, grads)):
+        d = jnp.asarray(rng.normal(size=x.shape) * (finite_rows if i else 1.0))
+        plus = [x + eps * d if j == i else y for j, y in enumerate(data)]
+        minus = [x - eps * d if j == i else y for j, y in enumerate(data)]
+        fd = (value(*plus) - value(*minus)) / (2 * eps)
+        np.testing.assert_allclose(float(jnp.vdot(g, d)), float(fd), rtol=1e-6, atol=1e-8)
 
 
 def test_damping_torques(params):
@@ -252,7 +306,8 @@ def test_nan_robot_is_flagged_and_isolated(batched_control, batch_inputs, batch_
     np.testing.assert_array_equal(np.asarray(out.torques[k]), np.asarray(wbc.damping_torques(params, v[k])))
     others = np.arange(BATCH) != k
     for name in ("torques", "qp_torques", "accelerations", "forces", "qp_status", "polished", "safety_reasons"):
-        np.testing.assert_array_equal(np.asarray(getattr(out, name))[others], np.asarray(getattr(batch_output, name))[others])
+        got, expected = np.asarray(getattr(out, name)), np.asarray(getattr(batch_output, name))
+        np.testing.assert_array_equal(got[others], expected[others])
 
 
 def test_limits_switch_to_damping(batched_control, batch_inputs, batch_output, params):
