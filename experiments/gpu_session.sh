@@ -21,7 +21,7 @@ part() {  # part NAME SECONDS COMMAND...
     echo "   exit $? after $((SECONDS - t0)) s"
     grep -v -i warp "$W/$name.txt" | tail -n 25
     }
-part rollout "${T_ROLLOUT:-170}" python3 experiments/bench_rollout.py --batch 4096 1 16384 --seconds 0.2 --out "$W/rollout.jsonl"
+part rollout "${T_ROLLOUT:-170}" python3 experiments/bench_rollout.py --batch ${ROLLOUT_BATCH:-4096 1 16384} --seconds 0.2 --out "$W/rollout.jsonl"
 part walk_report "${T_WALK:-100}" python3 experiments/walk_report.py --random 64 --duration 10 --out "$W/walk_report.json"
 part sweep "${T_SWEEP:-150}" python3 experiments/sweep_k.py --chunk 4096 --out "$W/sweep_k" --json "$W/sweep_k.json" --no-progress
 if [ -f jaxmpc/benchmarks/qp.py ]; then
