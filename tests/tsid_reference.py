@@ -8,7 +8,9 @@ in a separate environment (tsid 1.7.1 with pin 3.4.0, whose prebuilt
 binaries agree; tsid 1.10.0 beside pin 4.1.0 aborts), so the module imports
 only NumPy and Pinocchio at the top and runs as a script there::
 
-    python tests/tsid_reference.py cases.npz results.npz
+    python3.11 -m venv /tmp/tsid171
+    /tmp/tsid171/bin/pip install tsid==1.7.1 pin==3.4.0 cmeel-urdfdom==4.0.1 cmeel-tinyxml2==10.0.0
+    /tmp/tsid171/bin/python tests/tsid_reference.py cases.npz results.npz
 
 The problem, in TSID's terms (variables ``x = [dv, f]``, ``dv`` in
 Pinocchio's tangent space, ``f`` the world-frame force of each foot):
@@ -292,7 +294,8 @@ def tsid_wbc(urdf_path, cases, gains):
         bounds.setBounds(-lim, lim)
         form.addActuationTask(bounds, 1.0, 0, 0.0)
 
-        keep = []
+        # The formulation holds C++ references to its tasks: keep them alive until it is solved.
+        keep = [posture, bounds]
         for i, name in enumerate(FOOT_FRAMES):
             placement = robot.framePosition(data, ids[i])
             if stance[i]:
