@@ -637,9 +637,10 @@ def solve(problem: CentroidalProblem, params: MPCParams, warm=None, *, settings=
         :func:`shift_solution`; ``None`` uses :func:`initial_solution`.
       settings, overrides: :func:`jaxmpc.qp.solve` settings (its defaults,
         OSQP's, when none are given). The QP is ill-conditioned at the
-        seed's w_f = 1e-5: measured on walking problems, eps 1e-3 gives
-        forces within about 1 % of the exact optimum, 1e-5 within 0.5 %,
-        1e-7 within 1e-4 (OSQP 1.1.3 takes the same iterates).
+        seed's w_f = 1e-5: measured on one walking problem (float64), the
+        forces' relative distance to the exact optimum is 1.3e-2 at eps
+        1e-3, 5e-3 at 1e-5 and 6e-5 at 1e-7; OSQP 1.1.3 takes the same
+        iterates.
       axis_name: the ``vmap`` axis name when called under ``vmap`` (lets
         the solver refactor only when some member changes rho).
 
