@@ -9,6 +9,13 @@ step without one. Per-step signals are reduced inside the inner scan (means,
 peaks, energy) and the trace is kept at the MPC rate, so memory grows with
 the number of MPC steps, not control steps.
 
+Disturbances (``disturbance=``, a batched :class:`sims.disturbances.Disturbance`)
+act inside the loop: each robot lives in its own ``mjx.Model`` (payload, CoM
+offset, friction, steps), its base is pushed through ``xfrc_applied``, its
+torques are scaled before the motors, and the controller is handed a noisy,
+delayed measurement while the trace, the metrics and the fall detector use
+the true state. Without one, the rollout is the undisturbed one above.
+
 Public names:
   measure(data)                              section 1: MJX state -> Measurement.
   FALL_HEIGHT, FALL_TILT                     the fall detector's thresholds.
@@ -26,6 +33,7 @@ from mujoco import mjx
 from jaxmpc import centroidal, controller, frames, gait as gaits, joystick, rbd
 from jaxmpc.params import Params
 from jaxmpc.pytree import pytree_dataclass, static_field
+from sims import disturbances as dist
 from sims import rollout as ro
 from sims import solo12
 
@@ -96,19 +104,23 @@ class LoopState:
       data: the simulator state.
       fallen: () latched fall flag.
       step: () MPC steps simulated so far.
+      observer: the measurement buffer of a disturbed loop
+        (:class:`sims.disturbances.ObserverState`), None without disturbance.
     """
 
     controller: controller.ControllerState
     data: object
     fallen: jnp.ndarray
     step: jnp.ndarray
+    observer: object = None
 
 
 def _axes(gait):
     return 0 if gait.durations.ndim == 2 else None
 
 
-def init(setup: Setup, params: Params, gait: gaits.Gait, n_robots: int, params_axes=None) -> LoopState:
+def init(setup: Setup, params: Params, gait: gaits.Gait, n_robots: int, params_axes=None, disturbance=None,
+         disturbance_axes=0) -> LoopState:
     """The batch of ``n_robots`` closed loops at the standing start.
 
     Args:
@@ -117,24 +129,29 @@ def init(setup: Setup, params: Params, gait: gaits.Gait, n_robots: int, params_a
       gait: one gait for all robots, or one per robot (leading axis).
       n_robots: batch size.
       params_axes: vmap axes of ``params`` (``None``: shared).
+      disturbance: a :class:`sims.disturbances.Disturbance` (or None): its
+        measurement buffer starts here; pass the same one to :func:`run`.
+      disturbance_axes: vmap axes of ``disturbance`` (default 0: one per robot).
     """
     if n_robots < 1:
         raise ValueError(f"n_robots must be at least 1, got {n_robots}")
     data = ro.stack(setup.data, n_robots)
 
-    def one(p, g, d):
+    def one(p, g, d, w):
         return LoopState(
             controller=controller.init_state(p, measure(d), g),
             data=d,
             fallen=jnp.zeros((), bool),
             step=jnp.zeros((), jnp.int32),
+            observer=None if w is None else dist.init_observer(w, measure(d)),
         )
 
-    return jax.vmap(one, in_axes=(params_axes, _axes(gait), 0))(params, gait, data)
+    axes = (params_axes, _axes(gait), 0, None if disturbance is None else disturbance_axes)
+    return jax.vmap(one, in_axes=axes)(params, gait, data, disturbance)
 
 
 def run(setup: Setup, params: Params, profiles: joystick.Profile, state: LoopState, n_mpc_steps: int,
-        params_axes=None):
+        params_axes=None, disturbance=None, disturbance_axes=0):
     """Continue a batch of closed loops for ``n_mpc_steps`` MPC steps.
 
     Each MPC step is one MPC solve (:func:`jaxmpc.controller.mpc_update`)
@@ -149,6 +166,9 @@ def run(setup: Setup, params: Params, profiles: joystick.Profile, state: LoopSta
       state: the batch of loops (:func:`init` or a previous :func:`run`).
       n_mpc_steps: MPC steps to simulate (static).
       params_axes: vmap axes of ``params`` (``None``: shared).
+      disturbance: a :class:`sims.disturbances.Disturbance` (or None), the
+        one ``state`` was made with (:func:`init`).
+      disturbance_axes: vmap axes of ``disturbance`` (default 0: one per robot).
 
     Returns:
       ``(state, trace)``; ``trace`` has a leading robot axis and one entry
@@ -159,36 +179,56 @@ def run(setup: Setup, params: Params, profiles: joystick.Profile, state: LoopSta
       the step's end [m]), ``fallen`` (latched), and the step's reductions
       ``velocity`` (mean local (vx, vy, wz)), ``tau_peak`` (max |tau|),
       ``energy`` (sum of |tau . qd| dt [J]) and ``safety_steps`` (control
-      steps under the safety controller).
+      steps under the safety controller). ``q``, ``v`` and every reduction
+      are the truth; ``tau`` and ``tau_peak`` are the controller's torques,
+      ``energy`` is that of the torques the motors get.
     """
     if n_mpc_steps < 1:
         raise ValueError(f"n_mpc_steps must be at least 1, got {n_mpc_steps}")
+    if (disturbance is None) != (state.observer is None):
+        raise ValueError("pass run the disturbance the state was made with (init(..., disturbance=...)), or neither")
     timing = params.timing
     k_mpc = timing.k_mpc
 
-    def one_robot(p, profile, loop):
+    def one_robot(p, profile, loop, w):
+        model = setup.mjx_model if w is None else dist.model_error(setup.mjx_model, w)
+
         def period(loop, _):
             data = loop.data
             cmd = joystick.command(profile, loop.step * timing.dt_mpc).astype(data.qpos.dtype)
-            state = controller.mpc_update(p, loop.controller, measure(data), cmd)
+            if w is None:
+                seen = measure(data)
+            else:
+                seen, _ = dist.observe(w, loop.observer, measure(data), p.model)
+            state = controller.mpc_update(p, loop.controller, seen, cmd)
 
             def control(carry, _):
-                state, data, acc = carry
+                state, data, acc, observer = carry
                 meas = measure(data)
-                tau, state, diag = controller.control_step(p, state, meas, cmd)
-                data = mjx.step(setup.mjx_model, data.replace(ctrl=tau))
+                if w is None:
+                    tau, state, diag = controller.control_step(p, state, meas, cmd)
+                    applied = tau
+                    data = data.replace(ctrl=tau)
+                else:
+                    tick = observer.tick
+                    seen, observer = dist.observe(w, observer, meas, p.model)
+                    tau, state, diag = controller.control_step(p, state, seen, cmd)
+                    applied = dist.scale_torque(w, tau)
+                    data = dist.apply_push(model, w, data.replace(ctrl=applied), meas.q, tick, setup.timestep)
+                data = mjx.step(model, data)
                 acc = dict(
                     velocity=acc["velocity"] + _local_velocity(meas.q, meas.v) / k_mpc,
                     tau_peak=jnp.maximum(acc["tau_peak"], jnp.max(jnp.abs(tau))),
-                    energy=acc["energy"] + jnp.sum(jnp.abs(tau * meas.v[6:])) * setup.timestep,
+                    energy=acc["energy"] + jnp.sum(jnp.abs(applied * meas.v[6:])) * setup.timestep,
                     safety_steps=acc["safety_steps"] + diag.safety.astype(jnp.int32),
                 )
-                return (state, data, acc), (tau, diag)
+                return (state, data, acc, observer), (tau, diag)
 
             zero = jnp.zeros((), data.qpos.dtype)
             acc0 = dict(velocity=jnp.zeros(3, zero.dtype), tau_peak=zero, energy=zero,
                         safety_steps=jnp.zeros((), jnp.int32))
-            (state, data, acc), (taus, diags) = jax.lax.scan(control, (state, data, acc0), None, length=k_mpc)
+            (state, data, acc, observer), (taus, diags) = jax.lax.scan(
+                control, (state, data, acc0, loop.observer), None, length=k_mpc)
             meas = measure(data)
             fallen = loop.fallen | _fallen(meas.q)
             last = jax.tree_util.tree_map(lambda x: x[-1], diags)
@@ -211,25 +251,26 @@ def run(setup: Setup, params: Params, profiles: joystick.Profile, state: LoopSta
                 fallen=fallen,
                 **acc,
             )
-            return LoopState(controller=state, data=data, fallen=fallen, step=step), record
+            return LoopState(controller=state, data=data, fallen=fallen, step=step, observer=observer), record
 
         return jax.lax.scan(jax.checkpoint(period), loop, None, length=n_mpc_steps)
 
-    state, trace = jax.vmap(one_robot, in_axes=(params_axes, 0, 0))(params, profiles, state)
+    axes = (params_axes, 0, 0, None if disturbance is None else disturbance_axes)
+    state, trace = jax.vmap(one_robot, in_axes=axes)(params, profiles, state, disturbance)
     trace["t"] = trace["t"][0]
     return state, trace
 
 
 def simulate(setup: Setup, params: Params, profiles: joystick.Profile, gait: gaits.Gait, n_mpc_steps: int,
-             params_axes=None):
+             params_axes=None, disturbance=None, disturbance_axes=0):
     """:func:`init` then :func:`run`: ``n_mpc_steps`` MPC steps from the standing start.
 
     Returns:
       ``(state, trace)`` as :func:`run`.
     """
     n_robots = jax.tree_util.tree_leaves(profiles)[0].shape[0]
-    state = init(setup, params, gait, n_robots, params_axes)
-    return run(setup, params, profiles, state, n_mpc_steps, params_axes)
+    state = init(setup, params, gait, n_robots, params_axes, disturbance, disturbance_axes)
+    return run(setup, params, profiles, state, n_mpc_steps, params_axes, disturbance, disturbance_axes)
 
 
 def metrics(trace, height_ref, window=None) -> dict:

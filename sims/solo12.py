@@ -30,6 +30,8 @@ __all__ = [
     "JOINT_NAMES",
     "TORQUE_LIMIT",
     "CONTACT_TIMECONST",
+    "STEP_HALF_DEPTH",
+    "step_geom_name",
     "foot_radius",
     "build_spec",
     "build_model",
@@ -48,6 +50,21 @@ CONTACT_TIMECONST = 0.005
 lets a standing Solo12 sink 3 mm and a trotting one about 8 mm, which the
 whole-body controller's contact task (which anchors each stance foot where it
 touched down) fights; 0.005 (five physics steps) keeps it under 0.5 mm."""
+
+STEP_HALF_DEPTH = 0.05
+"""Half height [m] of the box geoms of :func:`build_spec`'s ``steps``: a box is
+placed with its top at the step height, the rest buried in the floor, so it is
+a step of any height up to twice this."""
+
+STEP_PARKED_Z = -1.0
+"""Height [m] of the centre of an unused step box: deep under the floor, where
+no foot reaches it."""
+
+
+def step_geom_name(i: int) -> str:
+    """Name of the ``i``-th step box geom."""
+    return f"step{i}"
+
 
 _FOOT_MESH = "package://example-robot-data/robots/solo_description/meshes/stl/with_foot/solo_foot.stl"
 
@@ -78,6 +95,7 @@ def build_spec(
     solver_iterations: int = 4,
     ls_iterations: int = 8,
     visual: bool = False,
+    steps: int = 0,
 ) -> mujoco.MjSpec:
     """The Solo12 scene as an editable ``MjSpec``.
 
@@ -91,6 +109,13 @@ def build_spec(
       ls_iterations: line-search iterations of the Newton solver.
       visual: keep the URDF's meshes as non-colliding geoms (group 1) for
         rendering with CPU MuJoCo. MJX models leave them out.
+      steps: number of box geoms on the ground for uneven terrain (seed
+        section 3's feet on small steps), each with an explicit contact pair
+        to every foot sphere (same friction and ``solref`` as the floor). They
+        are built parked under the floor (:data:`STEP_PARKED_Z`); a simulation
+        places them per robot by changing ``geom_pos`` and ``geom_size`` of
+        the ``mjx.Model`` (:mod:`sims.disturbances`). Every box costs four
+        contacts per physics step whether used or not, so the default is none.
 
     Solver settings, chosen for MJX: Newton solver, pyramidal friction cones,
     implicit-in-velocity Euler damping off (no joint damping is modelled),
@@ -102,6 +127,8 @@ def build_spec(
         raise ValueError(f"timestep must be positive [s], got {timestep}")
     if torque_limit <= 0:
         raise ValueError(f"torque_limit must be positive [N m], got {torque_limit}")
+    if int(steps) != steps or steps < 0:
+        raise ValueError(f"steps must be a non-negative integer number of boxes, got {steps}")
     spec = mujoco.MjSpec.from_file(assets.solo12_urdf_path())
     spec.compiler.fusestatic = False
     spec.compiler.discardvisual = False
@@ -162,6 +189,26 @@ def build_spec(
             friction=[friction, friction, 0.005, 0.0001, 0.0001],
             solref=[CONTACT_TIMECONST, 1.0],
         )
+
+    for i in range(int(steps)):
+        spec.worldbody.add_geom(
+            name=step_geom_name(i),
+            type=mujoco.mjtGeom.mjGEOM_BOX,
+            size=[0.05, 0.05, STEP_HALF_DEPTH],
+            pos=[0.0, 0.0, STEP_PARKED_Z],
+            contype=0,
+            conaffinity=0,
+            friction=[friction, 0.005, 0.0001],
+        )
+        for name in FOOT_FRAMES:
+            spec.add_pair(
+                name=f"{name}_{step_geom_name(i)}",
+                geomname1=step_geom_name(i),
+                geomname2=f"{name}_sphere",
+                condim=3,
+                friction=[friction, friction, 0.005, 0.0001, 0.0001],
+                solref=[CONTACT_TIMECONST, 1.0],
+            )
 
     for joint in JOINT_NAMES:
         spec.add_actuator(
