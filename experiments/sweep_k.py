@@ -35,8 +35,8 @@ def parse_args(argv=None):
     parser.add_argument("--k", type=sweep.parse_values, default=np.linspace(0.0, 0.1, 16).tolist(),
                         help="footstep gains k [s] (a,b,c or lin:A:B:N; default lin:0:0.1:16)")
     parser.add_argument("--json", metavar="PATH", help="also write the figures as JSON to PATH")
-    parser.set_defaults(vx=np.linspace(0.0, 1.0, 16).tolist(), seeds=16, out=os.path.join("experiments", "results", "sweep_k"))
-    helps = dict(vx="forward speeds [m/s] (default lin:0:1:16)", seeds="seeds per run (default 16)",
+    parser.set_defaults(vx=np.linspace(0.0, 1.0, 16).tolist(), seeds=range(16), out=os.path.join("experiments", "results", "sweep_k"))
+    helps = dict(vx="forward speeds [m/s] (default lin:0:1:16)", seeds="seeds of each run: N for 0..N-1, A:B for A..B-1 (default 16)",
                  out="output folder (default experiments/results/sweep_k)")
     for action in parser._actions:
         action.help = helps.get(action.dest, action.help)

@@ -7,7 +7,8 @@ compiled, batched rollout, a chunk of runs at a time (the last chunk padded
 with copies of its last run so shapes stay static). After each chunk its rows
 are appended to ``results.csv`` in the output folder and flushed, so an
 interruption loses at most the chunk being simulated; a rerun skips the run
-ids already there.
+ids already there. The command line can also write the finished table as
+``results.parquet``.
 
 Parameter axes name a leaf of :class:`jaxmpc.params.Params` by its dotted
 path:
@@ -87,6 +88,9 @@ __all__ = [
     "SweepSpec",
     "SweepConfig",
     "METRICS",
+    "COMMAND_COLUMNS",
+    "DISTRIBUTIONS",
+    "PLOTTED",
     "RESULTS_FILE",
     "CONFIG_FILE",
     "leaf_names",
@@ -120,11 +124,15 @@ METRICS = (
 """Per-run metrics, as :func:`sims.closed_loop.metrics` names them."""
 
 COMMAND_COLUMNS = ("vx", "vy", "wz")
+"""Columns of a run's command [m/s, m/s, rad/s]."""
 RESULTS_FILE = "results.csv"
+"""The per-run table in an output folder (one row per finished run)."""
 CONFIG_FILE = "config.json"
+"""The shared settings of the sweep in an output folder."""
 _TRACE_KEYS = ("t", "velocity", "command", "height", "fallen", "qp_status", "tau_peak", "energy", "safety_steps")
 _NAME = re.compile(r"^([A-Za-z_]\w*(?:\.[A-Za-z_]\w*)*)(?:\[\s*(\d+(?:\s*,\s*\d+)*)\s*\])?$")
 DISTRIBUTIONS = ("uniform", "loguniform")
+"""Distributions of random axes."""
 
 
 # ---------------------------------------------------------------- leaves
@@ -724,7 +732,8 @@ def plot_results(results: pd.DataFrame, out_dir, columns=None) -> list:
         fig, axs = plt.subplots(nrow, ncol, figsize=(4.2 * ncol, 3.6 * nrow), squeeze=False)
         for ax, metric in zip(axs.flat, PLOTTED):
             table = data.pivot_table(index=y, columns=x, values=metric, aggfunc="mean")
-            im = ax.imshow(table.to_numpy(dtype=float), origin="lower", aspect="auto", cmap="viridis")
+            limits = dict(vmin=0.0, vmax=1.0) if metric == "fallen" else {}
+            im = ax.imshow(table.to_numpy(dtype=float), origin="lower", aspect="auto", cmap="viridis", **limits)
             ax.set_xticks(range(table.shape[1]), [f"{v:.3g}" for v in table.columns], rotation=90, fontsize=7)
             ax.set_yticks(range(table.shape[0]), [f"{v:.3g}" for v in table.index], fontsize=7)
             ax.set_xlabel(x)
@@ -749,11 +758,13 @@ def plot_results(results: pd.DataFrame, out_dir, columns=None) -> list:
         ax.set_xlabel(x)
         ax.set_title(_LABELS[metric], fontsize=9)
         ax.grid(alpha=0.3)
-    for ax in list(axs.flat)[len(PLOTTED):]:
+    spare = list(axs.flat)[len(PLOTTED):]
+    for ax in spare:
         ax.axis("off")
     if y is not None:
         handles, labels = axs.flat[0].get_legend_handles_labels()
-        fig.legend(handles, labels, loc="lower right", fontsize=7, ncol=2)
+        where = dict(loc="center", ncol=2) if spare else dict(loc="lower right", ncol=2)
+        (spare[0] if spare else fig).legend(handles, labels, fontsize=7, **where)
     fig.suptitle(f"sweep: {len(results)} runs{rest}")
     fig.tight_layout()
     written.append(os.path.join(out_dir, "lines.png"))
@@ -810,6 +821,19 @@ def _pair(text):
     return values
 
 
+def _seeds(text):
+    """``N`` (seeds 0..N-1) or ``A:B`` (seeds A..B-1), as a range."""
+    try:
+        bounds = [int(x) for x in text.split(":")]
+    except ValueError:
+        bounds = []
+    if len(bounds) == 1 and bounds[0] >= 1:
+        return range(bounds[0])
+    if len(bounds) == 2 and 0 <= bounds[0] < bounds[1]:
+        return range(*bounds)
+    raise argparse.ArgumentTypeError(f"seeds are N (a positive count) or A:B with 0 <= A < B, got {text!r}")
+
+
 def _positive(kind):
     def parse(text):
         try:
@@ -838,8 +862,9 @@ def add_arguments(parser):
     parser.add_argument("--vx", type=parse_values, default=[0.5], help="forward speeds [m/s] (values as for --param; default 0.5)")
     parser.add_argument("--vy", type=parse_values, default=[0.0], help="lateral speeds [m/s] (default 0)")
     parser.add_argument("--wz", type=parse_values, default=[0.0], help="yaw rates [rad/s] (default 0)")
-    parser.add_argument("--seeds", type=_positive(int), default=1,
-                        help="seeds per run: 0..N-1, seed 0 unperturbed, others a random initial base velocity (default 1)")
+    parser.add_argument("--seeds", type=_seeds, default=range(1), metavar="N|A:B",
+                        help="seeds of each run: N for 0..N-1, A:B for A..B-1; seed 0 unperturbed, others a random "
+                             "initial base velocity (default 1)")
     parser.add_argument("--velocity-noise", type=_pair, default=(0.1, 0.1), metavar="LIN,ANG",
                         help="std of a seed's initial base velocity, linear [m/s] and angular [rad/s] (default 0.1,0.1)")
     parser.add_argument("--duration", type=_positive(float), default=5.0, help="simulated time per run [s] (default 5)")
@@ -866,7 +891,7 @@ def spec_from_args(args) -> SweepSpec:
     for kind, name, value in args.param:
         axes.append(grid_axis(name, value) if kind == "grid" else random_axis(name, *value))
     commands = tuple(itertools.product(args.vx, args.vy, args.wz))
-    return SweepSpec(axes=tuple(axes), commands=commands, seeds=tuple(range(args.seeds)),
+    return SweepSpec(axes=tuple(axes), commands=commands, seeds=tuple(args.seeds),
                      samples=args.samples, sample_seed=args.sample_seed)
 
 

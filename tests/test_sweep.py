@@ -21,7 +21,7 @@ from jaxmpc.params import default_params
 from sims import closed_loop, sweep
 
 K_VALUES = (0.0, 0.06)
-COMMANDS = ((0.3, 0.0, 0.0), (0.0, 0.0, 0.4))
+COMMANDS = ((0.3, 0.0, 0.0), (0.3, 0.0, 0.4))
 SEEDS = (1,)
 CHUNK = 3
 CONFIG = sweep.SweepConfig(duration=1.0, t_start=0.1, t_ramp=0.4, velocity_noise=(0.05, 0.1), dtype="float64")
@@ -231,6 +231,8 @@ def test_a_folder_of_another_sweep_is_refused(tmp_path, params):
         (["--vx", "fast"], "a,b,c"),
         (["--chunk", "0"], "positive"),
         (["--window", "1"], "two"),
+        (["--seeds", "0"], "seeds are N"),
+        (["--seeds", "3:1"], "seeds are N"),
     ],
 )
 def test_bad_command_lines_name_the_argument(argv, message, capsys):
@@ -249,6 +251,7 @@ def test_command_line_builds_the_spec(params):
         "--param", "mpc.force_weight=log:1e-6:1e-4:3", "--samples", "2", "--vx", "0,0.5", "--wz", "0.1",
         "--seeds", "2", "--duration", "2", "--window", "1,2",
     ])
+    assert sweep.spec_from_args(parser.parse_args(["--seeds", "3:5"])).seeds == (3, 4)
     spec, config = sweep.spec_from_args(args), sweep.config_from_args(args)
     assert spec.axes[0].values == (0.0, 0.05, 0.1) and spec.axes[1].random
     np.testing.assert_allclose(spec.axes[2].values, [1e-6, 1e-5, 1e-4])
@@ -313,8 +316,8 @@ def test_sweep_metrics_equal_the_runs_made_one_by_one(swept, one_by_one):
             np.testing.assert_allclose(got[name], want[name], rtol=1e-7, atol=1e-10, err_msg=f"{rid} {name}")
     # the runs did walk: no fall, and the forward run tracks its speed
     assert not results.fallen.any()
-    forward = swept["results"][swept["results"].vx == 0.3]
-    assert (forward.vx_error < 0.15).all()
+    straight = swept["results"][swept["results"].wz == 0.0]
+    assert (straight.vx_error < 0.15).all()
 
 
 def test_interrupted_sweep_resumes_without_redoing_or_losing_runs(params, swept):
@@ -340,18 +343,27 @@ def test_a_rerun_with_other_axes_is_refused(params, swept):
         sweep.run_sweep(other, swept["out"], CONFIG, CHUNK, params=params, setup=swept["setup"], progress=False)
 
 
-def test_plots_from_existing_results_through_the_command_line(swept, capsys):
+def test_command_line_resumes_the_finished_sweep_and_plots_it(swept, capsys):
     parser = argparse.ArgumentParser()
     sweep.add_arguments(parser)
-    figures = sweep.run(parser.parse_args(["--out", str(swept["out"]), "--plots-only"]))
+    argv = [
+        "--param", "footsteps.k_feedback=0,0.06", "--vx", "0.3", "--wz", "0,0.4", "--seeds", "1:2",
+        "--velocity-noise", "0.05,0.1", "--duration", "1", "--t-start", "0.1", "--t-ramp", "0.4",
+        "--dtype", "float64", "--chunk", str(CHUNK), "--out", str(swept["out"]), "--format", "parquet", "--no-progress",
+    ]
+    figures = sweep.run(parser.parse_args(argv))
+    assert (figures["runs"], figures["skipped"], figures["computed"]) == (4, 4, 0)
     assert figures["rows"] == len(swept["results"])
     assert [os.path.basename(p) for p in figures["plots"]] == ["heatmap.png", "lines.png"]
     for p in figures["plots"]:
         assert os.path.getsize(p) > 10_000
     assert figures["summary"]["fallen_fraction"] == 0.0
-    assert "heatmap.png" in capsys.readouterr().out
-
-
+    parquet = pd.read_parquet(swept["out"] / "results.parquet")
+    pd.testing.assert_frame_equal(parquet, swept["results"])
+    printed = capsys.readouterr().out
+    assert "heatmap.png" in printed and "skipped 4" in printed
+    only = sweep.run(parser.parse_args(["--out", str(swept["out"]), "--plots-only"]))
+    assert "runs" not in only and only["plots"] == figures["plots"]
 
 def _sweep_k():
     import importlib.util
