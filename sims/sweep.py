@@ -679,11 +679,11 @@ PLOTTED = ("vx_error", "vy_error", "wz_error", "fallen", "energy", "tau_peak", "
 _LABELS = dict(vx_error="|vx error| [m/s]", vy_error="|vy error| [m/s]", wz_error="|wz error| [rad/s]",
                fallen="fraction fallen", energy="energy [J]", tau_peak="peak |tau| [N m]",
                qp_failures="QP failures [MPC steps]")
-_MAX_LEVELS = 12
+_MAX_LEVELS = 24
 
 
 def _levels(column: pd.Series) -> pd.Series:
-    """A column with at most a dozen distinct values: random draws are binned (bin centres)."""
+    """A column with at most two dozen distinct values: random draws are binned (bin centres)."""
     if column.nunique() <= _MAX_LEVELS:
         return column
     bins = pd.cut(column, 10)
@@ -697,7 +697,8 @@ def plot_results(results: pd.DataFrame, out_dir, columns=None) -> list:
     ``columns``) are ordered as given: the heatmap spans the first two, the
     line plot draws the metrics against the first with one line per value of
     the second; every figure averages over the other columns and the seeds.
-    Random draws are binned into ten intervals.
+    Columns of more than 24 values (random draws) are binned into ten
+    intervals.
 
     Args:
       results: the rows of :func:`load_results`.
@@ -751,9 +752,10 @@ def plot_results(results: pd.DataFrame, out_dir, columns=None) -> list:
     fig, axs = plt.subplots(nrow, ncol, figsize=(4.2 * ncol, 3.4 * nrow), squeeze=False)
     for ax, metric in zip(axs.flat, PLOTTED):
         groups = [(None, data)] if y is None else list(data.groupby(y))
-        for level, g in groups:
+        colours = plt.cm.viridis(np.linspace(0.0, 0.9, len(groups)))
+        for (level, g), colour in zip(groups, colours):
             mean = g.groupby(x)[metric].mean()
-            ax.plot(mean.index, mean.to_numpy(), marker="o", ms=3, lw=1,
+            ax.plot(mean.index, mean.to_numpy(), marker="o", ms=3, lw=1, color=colour,
                     label=None if level is None else f"{y}={level:.3g}")
         ax.set_xlabel(x)
         ax.set_title(_LABELS[metric], fontsize=9)

@@ -222,6 +222,27 @@ def test_a_folder_of_another_sweep_is_refused(tmp_path, params):
         sweep.run_sweep(SPEC, tmp_path, CONFIG, params=params, progress=False)
 
 
+
+def _table(n_random):
+    rng = np.random.default_rng(0)
+    n = 3 * n_random
+    return pd.DataFrame(dict(
+        run_id=[f"r{i}" for i in range(n)], **{"mpc.mu": rng.uniform(0.3, 1.0, n)}, vx=np.repeat([0.0, 0.5, 1.0], n_random),
+        vy=0.0, wz=0.0, seed=0, vx_error=rng.uniform(0, 0.1, n), vy_error=0.01, wz_error=0.1, height_error=0.001,
+        fallen=rng.uniform(size=n) < 0.3, fall_time=np.inf, qp_failures=0, tau_peak=2.0, energy=3.0, safety_steps=0,
+    ))
+
+
+def test_plots_of_random_draws_and_of_nothing_varying(tmp_path):
+    table = _table(200)
+    written = sweep.plot_results(table, tmp_path)
+    assert [os.path.basename(p) for p in written] == ["heatmap.png", "lines.png"]
+    assert all(os.path.getsize(p) > 10_000 for p in written)
+    (tmp_path / "vx").mkdir()
+    lines = sweep.plot_results(table, tmp_path / "vx", columns=["vx"])
+    assert [os.path.basename(p) for p in lines] == ["lines.png"]
+    assert sweep.plot_results(table.iloc[:1], tmp_path) == []
+
 @pytest.mark.parametrize(
     "argv, message",
     [
