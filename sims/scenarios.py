@@ -7,6 +7,7 @@ Public functions:
                                       N robots walk under the controller.
 """
 
+import functools
 import time
 
 import jax
@@ -83,6 +84,16 @@ def standing(n_robots: int = 8, duration: float = 2.0, friction: float = 1.0, pd
     )
 
 
+@functools.lru_cache(maxsize=8)
+def _walker(n_robots: int, n_seg: int, gait: str, friction: float, timing):
+    """The set-up and jitted functions of :func:`walk`, shared by calls of the same shapes."""
+    setup = closed_loop.make_setup(default_params(), friction=friction)
+    g = gaits.library_gait(gait, timing)
+    init = jax.jit(lambda p, setup: closed_loop.init(setup, p, g, n_robots))
+    step = jax.jit(lambda p, pr, s, setup: closed_loop.run(setup, p, pr, s, n_seg))
+    return setup, init, step
+
+
 def walk(
     n_robots: int = 1,
     duration: float = 5.0,
@@ -90,61 +101,72 @@ def walk(
     profile: str = "forward",
     friction: float = 1.0,
     params: Params = None,
+    profiles: joystick.Profile = None,
     segment: float = 1.0,
     progress: bool = True,
 ) -> dict:
     """N Solo12 robots walk on MJX under the reactive-walking controller.
 
     The rollout runs in segments of ``segment`` simulated seconds through one
-    compiled function, with a progress bar over them.
+    compiled function (shared by later calls with the same batch, gait,
+    friction and dtype), with a progress bar over them; the last segment is
+    run whole and cut.
 
     Args:
-      n_robots: batch size (every robot gets the same profile and gait).
+      n_robots: batch size.
       duration: simulated time [s], rounded to whole MPC steps.
       gait: a name of :data:`jaxmpc.gait.GAIT_NAMES`.
-      profile: a name of :data:`jaxmpc.joystick.PROFILES`.
+      profile: a name of :data:`jaxmpc.joystick.PROFILES`, for every robot.
       friction: foot/ground friction coefficient.
       params: controller parameters (default: :func:`jaxmpc.params.default_params`).
+      profiles: one profile per robot (leading axis ``n_robots``), instead of
+        ``profile``.
       segment: simulated seconds per compiled call [s].
       progress: show a progress bar.
 
     Returns:
       dict with ``trace`` (NumPy, :func:`sims.closed_loop.run`'s keys),
       ``metrics`` (:func:`sims.closed_loop.metrics`, window = second half),
-      ``robots``, ``sim_seconds``, ``compile_seconds``, ``wall_seconds`` (after
-      compilation) and ``real_time_factor`` (robot-seconds per wall second).
+      ``robots``, ``sim_seconds``, ``compile_seconds`` (set-up and
+      compilation, or loading it from JAX's cache), ``wall_seconds`` (the
+      segments) and ``real_time_factor`` (simulated robot-seconds, whole
+      segments, per wall second).
     """
     if n_robots < 1:
         raise ValueError(f"n_robots must be at least 1, got {n_robots}")
     if duration <= 0:
         raise ValueError(f"duration must be positive [s], got {duration}")
+    if segment <= 0:
+        raise ValueError(f"segment must be positive [s], got {segment}")
     if gait not in gaits.GAIT_NAMES:
         raise ValueError(f"unknown gait {gait!r}; choose one of {', '.join(gaits.GAIT_NAMES)}")
     params = default_params() if params is None else params
-    prof = joystick.make_profile(profile)
+    if profiles is None:
+        profiles = ro.stack(joystick.make_profile(profile), n_robots)
+    elif jax.tree_util.tree_leaves(profiles)[0].shape[0] != n_robots:
+        raise ValueError(f"profiles must have a leading axis of n_robots = {n_robots}")
     timing = params.timing
     n_total = max(1, int(round(duration / timing.dt_mpc)))
-    n_seg = max(1, min(n_total, int(round(segment / timing.dt_mpc))))
-    setup = closed_loop.make_setup(params, friction=friction)
-    profiles = ro.stack(prof, n_robots)
-    g = gaits.library_gait(gait, timing)
+    n_seg = max(1, int(round(segment / timing.dt_mpc)))
     t0 = time.perf_counter()
-    state = jax.jit(lambda p: closed_loop.init(setup, p, g, n_robots))(params)
-    step = jax.jit(lambda p, pr, s: closed_loop.run(setup, p, pr, s, n_seg)).lower(params, profiles, state).compile()
+    setup, init, step = _walker(n_robots, n_seg, gait, float(friction), timing)
+    state = init(params, setup)
+    compiled = step.lower(params, profiles, state, setup).compile()
     t1 = time.perf_counter()
     chunks = []
     done = 0
     with tqdm.tqdm(total=n_total * timing.dt_mpc, unit="sim s", disable=not progress, leave=False) as bar:
         while done < n_total:
-            state, trace = step(params, profiles, state)
-            take = min(n_seg, n_total - done)
+            state, trace = compiled(params, profiles, state, setup)
             trace = {k: np.asarray(x) for k, x in trace.items()}
+            take = min(n_seg, n_total - done)
             chunks.append({k: x[:take] if k == "t" else x[:, :take] for k, x in trace.items()})
             done += take
             bar.update(take * timing.dt_mpc)
     t2 = time.perf_counter()
     trace = {k: np.concatenate([c[k] for c in chunks], axis=0 if k == "t" else 1) for k in chunks[0]}
     sim_seconds = n_total * timing.dt_mpc
+    simulated = n_robots * timing.dt_mpc * n_seg * len(chunks)
     return dict(
         trace=trace,
         metrics=closed_loop.metrics(trace, params.robot.height),
@@ -152,5 +174,5 @@ def walk(
         sim_seconds=sim_seconds,
         compile_seconds=t1 - t0,
         wall_seconds=t2 - t1,
-        real_time_factor=n_robots * sim_seconds / (t2 - t1),
+        real_time_factor=simulated / (t2 - t1),
     )

@@ -10,14 +10,17 @@ from jaxmpc import cli
 
 
 def test_walk_prints_a_summary_and_writes_json(tmp_path, capsys):
-    out = tmp_path / "walk.json"
-    assert cli.main(["walk", "--robots", "2", "--duration", "0.05", "--json", str(out)]) == 0
+    """Four robots (the batch of tests/test_closed_loop.py, so one compiled program serves both)."""
+    out, plot = tmp_path / "walk.json", tmp_path / "walk.png"
+    argv = ["walk", "--robots", "4", "--duration", "0.5", "--json", str(out), "--plot", str(plot), "--no-progress"]
+    assert cli.main(argv) == 0
     printed = capsys.readouterr().out
-    for label in ("robots", "simulated seconds", "wall time", "final base height"):
+    for label in ("robots", "simulated seconds", "vx error", "falls", "QP failures", "wall time", "real-time factor"):
         assert label in printed
     figures = json.loads(out.read_text())
-    assert figures["robots"] == 2
-    assert abs(figures["sim_seconds"] - 0.05) < 1e-9
+    assert figures["robots"] == 4 and figures["falls"] == 0
+    assert abs(figures["sim_seconds"] - 0.5) < 1e-9
+    assert plot.read_bytes()[:4] == b"\x89PNG"
 
 
 @pytest.mark.parametrize(

@@ -2,7 +2,8 @@
 
 One compiled rollout serves every test: four robots run the walking trot for
 10 s, each on its own command (in place, 0.5 m/s forward, 0.3 m/s sideways,
-0.5 rad/s turning), in float64.
+0.5 rad/s turning), in float64, through :func:`sims.scenarios.walk` (the
+function behind ``jaxmpc walk``, whose test compiles the same program).
 """
 
 import jax
@@ -12,7 +13,7 @@ import pytest
 
 from jaxmpc import controller, gait, joystick
 from jaxmpc.params import default_params
-from sims import closed_loop, rollout
+from sims import closed_loop, rollout, scenarios
 
 DURATION = 10.0
 COMMANDS = {
@@ -32,12 +33,9 @@ def params():
 def walk(params):
     profiles = [joystick.ramp(c, t_ramp=1.0, t_start=0.5) for c in COMMANDS.values()]
     profiles = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *profiles)
-    setup = closed_loop.make_setup(params)
-    g = gait.library_gait("walking_trot", params.timing)
-    n = int(round(DURATION / params.timing.dt_mpc))
-    _, trace = jax.jit(lambda p, pr: closed_loop.simulate(setup, p, pr, g, n))(params, profiles)
-    trace = {k: np.asarray(v) for k, v in trace.items()}
-    return dict(zip(COMMANDS, range(len(COMMANDS)))), trace
+    result = scenarios.walk(n_robots=len(COMMANDS), duration=DURATION, params=params, profiles=profiles,
+                            progress=False)
+    return dict(zip(COMMANDS, range(len(COMMANDS)))), result["trace"]
 
 
 def _window(trace, t0, t1):
