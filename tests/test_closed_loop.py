@@ -84,24 +84,22 @@ def test_sideways_and_turning_track_within_twenty_percent(walk, name, axis):
     assert abs(measured.mean() - cmd.mean()) < 0.2 * abs(cmd.mean())
 
 
-def test_controller_step_matches_the_split_schedule(params):
-    """controller_step (MPC by the step counter) equals mpc_update + control_step."""
+def test_controller_step_runs_the_mpc_every_k_mpc_steps(params):
+    """The single-robot controller_step: MPC forces change only at ticks 0, k_mpc, 2 k_mpc, ..."""
     setup = closed_loop.make_setup(params)
     meas = closed_loop.measure(setup.data)
-    g = gait.library_gait("trot", params.timing)
-    s0 = controller.init_state(params, meas, g)
-    cmd = jnp.array([0.3, 0.0, 0.1])
-    step = jax.jit(lambda s: controller.controller_step(params, s, meas, cmd))
-    split = jax.jit(lambda s: controller.control_step(params, controller.mpc_update(params, s, meas, cmd), meas, cmd))
-    tau_a, s_a, _ = step(s0)
-    tau_b, s_b, _ = split(s0)
-    np.testing.assert_allclose(tau_a, tau_b, atol=1e-12)
-    np.testing.assert_allclose(s_a.forces, s_b.forces, atol=1e-12)
-    assert int(s_a.tick) == 1
-    # The next step is not an MPC step: the forces stay those of the first call.
-    tau_c, s_c, _ = step(s_a)
-    np.testing.assert_array_equal(s_c.forces, s_a.forces)
-    assert np.all(np.isfinite(tau_c))
+    state = controller.init_state(params, meas, gait.library_gait("trot", params.timing))
+    step = jax.jit(lambda s, m, c: controller.controller_step(params, s, m, c))
+    k = params.timing.k_mpc
+    forces = []
+    for i in range(k + 1):
+        # A different command every step: only an MPC step may turn it into new forces.
+        tau, state, diag = step(state, meas, jnp.array([0.3 * i / k, 0.0, 0.1]))
+        assert np.all(np.isfinite(tau)) and int(state.tick) == i + 1
+        forces.append(np.asarray(state.forces))
+    for i in range(1, k):
+        np.testing.assert_array_equal(forces[i], forces[0])
+    assert not np.array_equal(forces[k], forces[0])
 
 
 def test_bad_rollout_arguments_are_refused(params):
