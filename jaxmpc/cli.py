@@ -31,6 +31,7 @@ COMMANDS = {
 BENCHMARKS = {
     "rbd": "jaxmpc.benchmarks.rbd",
     "rollout": "sims.benchmark",
+    "robustness": "sims.robustness",
 }
 """``jaxmpc bench NAME`` -> the module that implements it."""
 
