@@ -337,7 +337,10 @@ def make_disturbances(setup, specs, seeds, settings: Settings = Settings(), max_
     rows = []
     for spec, seed, delay in zip(specs, seeds, delays):
         rng = np.random.default_rng(int(seed))
-        u_time, any_angle, side, com_angle = rng.uniform(), rng.uniform(0, 2 * np.pi), rng.choice([-1.0, 1.0]), rng.uniform(0, 2 * np.pi)
+        u_time = rng.uniform()
+        any_angle = rng.uniform(0, 2 * np.pi)
+        side = rng.choice([-1.0, 1.0])
+        com_angle = rng.uniform(0, 2 * np.pi)
         key_seed = int(rng.integers(2**31))
         foot = rng.integers(4, size=boxes.size)
         ahead = rng.uniform(*settings.step_region, size=boxes.size)

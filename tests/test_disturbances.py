@@ -22,7 +22,7 @@ from mujoco import mjx
 
 from jaxmpc import controller, frames, rbd
 from jaxmpc import gait as gaits
-from jaxmpc.params import FOOT_FRAMES, default_params
+from jaxmpc.params import default_params
 from sims import closed_loop, robustness, solo12, sweep
 from sims import disturbances as dist
 
