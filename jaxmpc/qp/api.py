@@ -18,6 +18,8 @@ Input handling at this boundary:
   are cast to it.
 """
 
+import functools
+
 import jax
 import jax.numpy as jnp
 
@@ -134,10 +136,16 @@ def solve(P, q, A, l=None, u=None, *, x0=None, y0=None, settings=None, workspace
     s = make_settings(settings, **overrides)
     P, q, A, l, u, x0, y0 = _prepare(P, q, A, l, u, x0, y0)
     backend = kkt.resolve_backend(s.kkt, P, A)
+    return _solve_prepared(P, q, A, l, u, x0, y0, s.astype(q.dtype), workspace, backend, axis_name)
+
+
+@functools.partial(jax.jit, static_argnums=(9, 10))
+def _solve_prepared(P, q, A, l, u, x0, y0, settings, workspace, backend, axis_name):
+    """Sanitise and solve, jitted: a call outside ``jit`` compiles once per
+    shape and setting instead of dispatching operation by operation (inside
+    ``jit`` this is inlined)."""
     P, q, A, l, u, x0, y0, bad = _sanitise(P, q, A, l, u, x0, y0)
-    return solve_differentiable(
-        P, q, A, l, u, s.astype(q.dtype), backend, x0, y0, bad, workspace=workspace, axis_name=axis_name
-    )
+    return solve_differentiable(P, q, A, l, u, settings, backend, x0, y0, bad, workspace=workspace, axis_name=axis_name)
 
 
 def solve_batch(P, q, A, l=None, u=None, *, x0=None, y0=None, settings=None, workspace=None, **overrides):

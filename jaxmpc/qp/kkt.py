@@ -65,21 +65,23 @@ class DenseInverse:
 class BandedFactor:
     """Block Cholesky factor of a block-tridiagonal matrix.
 
-    With stage tiles ``L_kk`` (lower) and ``B_k = L_{k,k-1}``.
+    With stage tiles ``L_kk`` (lower) and ``B_k = L_{k,k-1}``; one array per
+    stage (tuples), so that the sweeps read whole arrays instead of slicing a
+    stacked one (slices of runtime arrays cost copies on the CPU).
 
     Attributes:
-      diag_inv: (N, s, s) inverses ``L_kk^{-1}``.
-      sub: (N, s, s) tiles ``B_k`` (``sub[0] = 0``).
+      diag_inv: N arrays (s, s), the inverses ``L_kk^{-1}``.
+      sub: N arrays (s, s), the tiles ``B_k`` (``sub[0] = 0``).
       min_pivot: smallest relative pivot.
     """
 
-    diag_inv: jnp.ndarray
-    sub: jnp.ndarray
+    diag_inv: tuple
+    sub: tuple
     min_pivot: jnp.ndarray
 
     @property
     def indefinite(self):
-        return self.min_pivot < -jnp.sqrt(jnp.finfo(self.diag_inv.dtype).eps)
+        return self.min_pivot < -jnp.sqrt(jnp.finfo(self.diag_inv[0].dtype).eps)
 
 
 def stages_of(P, A):
@@ -147,7 +149,11 @@ def _banded_factor(P, A, sigma, rho):
 
     zero = jnp.zeros((s, s), kd.dtype)
     _, (inv, sub, piv) = lax.scan(stage, zero, (kd, gs))
-    return BandedFactor(diag_inv=inv, sub=sub, min_pivot=jnp.min(piv))
+    return BandedFactor(
+        diag_inv=tuple(inv[k] for k in range(stages)),
+        sub=tuple(sub[k] for k in range(stages)),
+        min_pivot=jnp.min(piv),
+    )
 
 
 def factor(backend, P, A, sigma, rho):
@@ -162,14 +168,16 @@ def factor(backend, P, A, sigma, rho):
 
 
 def _banded_solve(f, r):
-    n, s, _ = f.diag_inv.shape
-    rs = r.reshape(n, s)
+    n = len(f.diag_inv)
+    s = f.diag_inv[0].shape[0]
+    rs = [r[k * s : (k + 1) * s] for k in range(n)]
     w = [f.diag_inv[0] @ rs[0]]
     for k in range(1, n):
         w.append(f.diag_inv[k] @ (rs[k] - f.sub[k] @ w[-1]))
-    x = [f.diag_inv[n - 1].T @ w[n - 1]]
+    # v @ M is M^T v without a transposed copy.
+    x = [w[n - 1] @ f.diag_inv[n - 1]]
     for k in range(n - 2, -1, -1):
-        x.append(f.diag_inv[k].T @ (w[k] - f.sub[k + 1].T @ x[-1]))
+        x.append((w[k] - x[-1] @ f.sub[k + 1]) @ f.diag_inv[k])
     return jnp.concatenate(x[::-1])
 
 
@@ -185,8 +193,9 @@ def solve(backend, f, r):
 def bytes_per_solve(backend, f):
     """Bytes of factor data one solve reads (the floor of its memory traffic)."""
     if backend == "banded":
-        n, s, _ = f.diag_inv.shape
-        item = f.diag_inv.dtype.itemsize
+        n = len(f.diag_inv)
+        s = f.diag_inv[0].shape[0]
+        item = f.diag_inv[0].dtype.itemsize
         return n * (s * (s + 1) // 2 + s * s) * item
     if backend == "cholesky":
         n = f.size

@@ -184,7 +184,7 @@ class BlockBidiagonal:
     Attributes:
       diag: (N, r, s) blocks on the stage diagonal.
       sub: (N, r, s) blocks one column stage to the left; ``sub[0]`` is
-        ignored.
+        ignored (it must be finite: it meets a zero block).
     """
 
     diag: jnp.ndarray
@@ -224,15 +224,16 @@ class BlockBidiagonal:
     def matvec(self, x):
         n, r, s = self.diag.shape
         xs = x.reshape(n, s)
-        y = jnp.einsum("kij,kj->ki", self.diag, xs)
-        y = y.at[1:].add(jnp.einsum("kij,kj->ki", self._sub(), xs[:-1]))
+        # Shifted copies instead of scatter-adds: sub[0] meets a zero block.
+        prev = jnp.concatenate([jnp.zeros_like(xs[:1]), xs[:-1]], axis=0)
+        y = jnp.einsum("kij,kj->ki", self.diag, xs) + jnp.einsum("kij,kj->ki", self.sub, prev)
         return y.reshape(n * r)
 
     def rmatvec(self, y):
         n, r, s = self.diag.shape
         ys = y.reshape(n, r)
-        x = jnp.einsum("kij,ki->kj", self.diag, ys)
-        x = x.at[:-1].add(jnp.einsum("kij,ki->kj", self._sub(), ys[1:]))
+        t = jnp.einsum("kij,ki->kj", self.sub, ys)
+        x = jnp.einsum("kij,ki->kj", self.diag, ys) + jnp.concatenate([t[1:], jnp.zeros_like(t[:1])], axis=0)
         return x.reshape(n * s)
 
     def abs_row_max(self):

@@ -148,7 +148,7 @@ def _check_static(s):
         raise ValueError(
             f"setting max_iter={s.max_iter} is not allowed: it must be a multiple of check_every={s.check_every}"
         )
-    if s.adaptive_rho_interval % s.check_every:
+    if s.adaptive_rho and s.adaptive_rho_interval % s.check_every:
         raise ValueError(
             f"setting adaptive_rho_interval={s.adaptive_rho_interval} is not allowed: it must be a multiple of "
             f"check_every={s.check_every}"
