@@ -16,8 +16,13 @@ initial base velocities) is used throughout; the parts, in order:
 Figures are written to --out (results.json) after every item, so a long run
 can be stopped and read. Examples:
 
-    .venv/bin/python experiments/tune_k.py --robots 4 --duration 0.5 --dtype float64 --out /tmp/tune_k
-    .venv/bin/python experiments/tune_k.py --parts cost --robots 1024 --duration 1.0 --out out/gpu
+    .venv/bin/python experiments/tune_k.py --robots 4 --duration 0.5 --mpc-eps 1e-8 --out /tmp/tune_k
+    python experiments/tune_k.py --parts cost --robots 1024 --cost-durations 0.5,1,2 --dtype float32 --out gpu
+
+In float32 keep --mpc-eps at 1e-5 or above: residuals far below float32
+resolution are not reached, and an MPC solve that does not converge hands on
+its projected warm start (jaxmpc.centroidal.solve); results.json counts such
+steps (qp_failures).
 """
 
 import argparse
@@ -73,6 +78,10 @@ def build_parser():
     p.add_argument("--tune-steps", type=int, default=15, help="adam updates per tuning run (default 15)")
     p.add_argument("--lr", type=float, default=0.01, help="adam learning rate (default 0.01)")
     p.add_argument("--repeats", type=int, default=3, help="timed repetitions in the cost part (default 3)")
+    p.add_argument("--cost-durations", type=_floats, default=None,
+                   help="rollout durations [s] of the cost part, one compilation each (default: --duration)")
+    p.add_argument("--mpc-eps", type=float, default=None,
+                   help="solve the MPC's QP to this eps_abs = eps_rel (default: the controller's, OSQP's 1e-3)")
     p.add_argument("--out", required=True, help="output folder (results.json, tune_*.csv, plots)")
     return p
 
@@ -118,6 +127,7 @@ def gradcheck(objective, fns, args, dtype, log):
                 rel_error={str(h): abs(grad - d) / max(abs(d), 1e-300) for h, d in zip(args.fd_steps, fd)},
                 same_sign={str(h): bool(np.sign(grad) == np.sign(d)) for h, d in zip(args.fd_steps, fd)},
                 fallen=int(np.sum(aux["fallen"])), safety_steps=int(np.sum(aux["safety_steps"])),
+                qp_failures=int(np.sum(aux["qp_failures"])),
             )
             rows.append(row)
             log(row)
@@ -187,39 +197,46 @@ def _median_seconds(fn, repeats):
     return float(np.median(times)), times
 
 
-def cost(objective, args, dtype, log):
-    """Forward and gradient: compile time, wall time, memory."""
+def cost(make, args, dtype, log):
+    """Forward and gradient at each duration of --cost-durations: compile time, wall time, memory.
+
+    ``memory`` is XLA's buffer assignment of the compiled program (arguments,
+    outputs, temporaries: the program's own peak, per program);
+    ``device_peak_bytes`` is the device allocator's peak so far in this
+    process (GPU; forward first, so the gradient's figure is the larger of
+    the two); ``process_peak_rss_bytes`` the process's peak resident memory so
+    far, compilation included.
+    """
     from sims import tuning
 
     phi = _phi(0.03, dtype)
     device = jax.devices()[0]
-    out = dict(device=f"{device.platform}:{device.device_kind}", robots=args.robots, duration=args.duration,
-               dtype=args.dtype, mpc_steps=objective.n_mpc_steps)
-    programs = dict(
-        forward=jax.jit(tuning.loss),
-        gradient=jax.jit(jax.value_and_grad(tuning.loss, argnums=1, has_aux=True)),
-    )
-    for name, fn in programs.items():
-        t0 = time.perf_counter()
-        compiled = fn.lower(objective, phi).compile()
-        compile_s = time.perf_counter() - t0
-        jax.block_until_ready(compiled(objective, phi))
-        seconds, times = _median_seconds(lambda: compiled(objective, phi), args.repeats)
-        stats = device.memory_stats() or {}
-        out[name] = dict(
-            compile_seconds=compile_s, seconds=seconds, times=times,
-            robot_seconds_per_second=args.robots * args.duration / seconds,
-            memory=_memory(compiled),
-            device_peak_bytes=stats.get("peak_bytes_in_use"),
-            process_peak_rss_bytes=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024,
-        )
-        log({name: out[name]})
-    out["gradient_over_forward"] = out["gradient"]["seconds"] / out["forward"]["seconds"]
-    mem_f, mem_g = out["forward"]["memory"], out["gradient"]["memory"]
-    if mem_f and mem_g:
-        out["gradient_temp_over_forward_temp"] = mem_g["temp_size_in_bytes"] / max(mem_f["temp_size_in_bytes"], 1)
-    log(dict(gradient_over_forward=out["gradient_over_forward"]))
-    return out
+    rows = []
+    for duration in args.cost_durations:
+        objective = make(duration)
+        row = dict(device=f"{device.platform}:{device.device_kind}", robots=args.robots, duration=duration,
+                   dtype=args.dtype, mpc_steps=objective.n_mpc_steps, mpc_eps=args.mpc_eps)
+        for name, fn in (("forward", tuning.value), ("gradient", tuning.value_and_grad)):
+            t0 = time.perf_counter()
+            compiled = fn.lower(objective, phi).compile()
+            compile_s = time.perf_counter() - t0
+            jax.block_until_ready(compiled(objective, phi))
+            seconds, times = _median_seconds(lambda: compiled(objective, phi), args.repeats)
+            stats = device.memory_stats() or {}
+            row[name] = dict(
+                compile_seconds=compile_s, seconds=seconds, times=times,
+                robot_seconds_per_second=args.robots * duration / seconds,
+                memory=_memory(compiled),
+                device_peak_bytes=stats.get("peak_bytes_in_use"),
+                process_peak_rss_bytes=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024,
+            )
+        row["gradient_over_forward"] = row["gradient"]["seconds"] / row["forward"]["seconds"]
+        mem_f, mem_g = row["forward"]["memory"], row["gradient"]["memory"]
+        if mem_f and mem_g:
+            row["gradient_temp_over_forward_temp"] = mem_g["temp_size_in_bytes"] / max(mem_f["temp_size_in_bytes"], 1)
+        rows.append(row)
+        log(row)
+    return rows
 
 
 def _plot(results, out_dir):
@@ -241,6 +258,24 @@ def _plot(results, out_dir):
     plt.close(fig)
 
 
+def _tighten_mpc(eps):
+    """Make the controller's MPC calls solve to ``eps``.
+
+    The controller calls ``centroidal.solve(problem, params.mpc, warm)`` with
+    the QP solver's defaults and has no argument for other settings, so this
+    experiment rebinds ``centroidal.solve`` to the same function with
+    ``eps_abs = eps_rel = eps`` (its public overrides) before anything is
+    traced. The implicit QP derivative (:mod:`jaxmpc.qp.diff`) is the
+    derivative of the exact optimum; only a converged solve makes it the
+    derivative of what the closed loop computes.
+    """
+    import functools
+
+    from jaxmpc import centroidal
+
+    centroidal.solve = functools.partial(centroidal.solve, eps_abs=eps, eps_rel=eps)
+
+
 def main(argv=None):
     args = build_parser().parse_args(argv)
     if args.robots < 2 or args.robots % 2:
@@ -250,18 +285,21 @@ def main(argv=None):
     from jaxmpc.params import default_params
     from sims import tuning
 
+    if args.mpc_eps is not None:
+        _tighten_mpc(args.mpc_eps)
+
     dtype = jnp.float32 if args.dtype == "float32" else jnp.float64
     os.makedirs(args.out, exist_ok=True)
     path = os.path.join(args.out, "results.json")
     params = default_params(dtype)
     leaves = tuning.parse_leaves(PATH, params)
-    objective = tuning.make_objective(params, leaves, n_robots=args.robots, duration=args.duration,
-                                      start=args.start, seed=args.seed)
+    def make(duration):
+        return tuning.make_objective(params, leaves, n_robots=args.robots, duration=duration, start=args.start,
+                                     seed=args.seed)
+
+    objective = make(args.duration)
     results = dict(settings=vars(args), device=str(jax.devices()[0]))
-    fns = dict(
-        value_and_grad=jax.jit(jax.value_and_grad(tuning.loss, argnums=1, has_aux=True)),
-        sweep=jax.jit(jax.vmap(tuning.loss, in_axes=(None, 0))),
-    )
+    fns = dict(value_and_grad=tuning.value_and_grad, sweep=tuning.sweep)
 
     def logger(part):
         results.setdefault(part, [])
@@ -281,8 +319,8 @@ def main(argv=None):
     if "tune" in args.parts:
         tune_runs(objective, fns, args, dtype, sweeps, logger("tune"))
     if "cost" in args.parts:
-        results["cost"] = cost(objective, args, dtype, logger("cost_log"))
-        _save(path, results)
+        args.cost_durations = args.cost_durations or [args.duration]
+        cost(make, args, dtype, logger("cost"))
     _plot(results, args.out)
 
     print("\nsummary")
@@ -295,11 +333,10 @@ def main(argv=None):
         ratio = t["final_over_sweep_best"]
         print(f"  adam sigma {t['sigma']} from k = {t['k0']}: J {t['initial_loss']:.6g} -> {t['final_loss']:.6g} "
               f"at k = {t['final_k']:.4g}" + ("" if ratio is None else f" ({ratio - 1:+.2%} vs sweep best)"))
-    c = results.get("cost")
-    if c:
-        print(f"  cost on {c['device']}: forward {c['forward']['seconds']:.3g} s, gradient {c['gradient']['seconds']:.3g} s "
-              f"(x{c['gradient_over_forward']:.2f}); temp memory forward {c['forward']['memory']}, "
-              f"gradient {c['gradient']['memory']}")
+    for c in results.get("cost", []):
+        print(f"  cost on {c['device']}, {c['robots']} robots x {c['duration']} s: forward {c['forward']['seconds']:.3g} s, "
+              f"gradient {c['gradient']['seconds']:.3g} s (x{c['gradient_over_forward']:.2f}); XLA buffers "
+              f"forward {c['forward']['memory']}, gradient {c['gradient']['memory']}")
     return 0
 
 

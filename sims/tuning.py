@@ -33,7 +33,7 @@ Public names:
   Weights                             the objective's weights.
   Objective, make_objective           what one evaluation of the objective needs.
   loss                                the objective and its per-robot figures.
-  compile_functions                   jitted value, value-and-gradient and sweep.
+  value, value_and_grad, sweep        the jitted objective, its gradient, a parallel batch of it.
   central_difference                  central finite difference along one leaf.
   tune                                an optax loop with a progress bar.
   add_arguments, run                  the ``jaxmpc tune`` command line.
@@ -41,6 +41,7 @@ Public names:
 
 import argparse
 import csv
+import functools
 import json
 import os
 import time
@@ -49,6 +50,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxmpc import centroidal
 from jaxmpc import gait as gaits
 from jaxmpc import joystick
 from jaxmpc.params import Params, default_params
@@ -66,7 +68,9 @@ __all__ = [
     "Objective",
     "make_objective",
     "loss",
-    "compile_functions",
+    "value",
+    "value_and_grad",
+    "sweep",
     "central_difference",
     "tune",
     "add_arguments",
@@ -357,7 +361,8 @@ def loss(objective: Objective, phi: dict):
     Returns:
       ``(J, aux)``; ``aux`` holds per-robot ``tracking`` (the mean squared
       weighted velocity error), ``rms_velocity_error`` (vx, vy, wz) [m/s,
-      m/s, rad/s], ``fallen`` and ``safety_steps``.
+      m/s, rad/s], ``fallen``, ``safety_steps`` and ``qp_failures`` (MPC
+      steps whose QP was not solved).
     """
     setup = objective.setup
     params, axes = _robot_params(objective, phi)
@@ -378,33 +383,29 @@ def loss(objective: Objective, phi: dict):
         rms_velocity_error=jnp.sqrt(jnp.mean(error**2, axis=1)),
         fallen=trace["fallen"][:, -1],
         safety_steps=jnp.sum(trace["safety_steps"], axis=1),
+        qp_failures=jnp.sum(trace["qp_status"] != centroidal.STATUS_SOLVED, axis=1),
     )
     return total, aux
 
 
-def compile_functions(objective: Objective):
-    """Jitted functions of ``phi`` for one objective (passed as an argument, not baked in as constants).
+value = jax.jit(loss)
+"""``value(objective, phi) -> (J, aux)``: :func:`loss`, jitted. The objective is
+an argument, so every objective of the same sizes shares one executable."""
 
-    Returns:
-      dict of ``value(phi) -> (J, aux)``, ``value_and_grad(phi) -> ((J, aux),
-      dJ/dphi)`` and ``sweep(phis) -> (J, aux)`` (``phis`` with a leading
-      axis; the evaluations run as one batch).
-    """
-    value = jax.jit(loss)
-    value_and_grad = jax.jit(jax.value_and_grad(loss, argnums=1, has_aux=True))
-    sweep = jax.jit(jax.vmap(loss, in_axes=(None, 0)))
-    return dict(
-        value=lambda phi: value(objective, phi),
-        value_and_grad=lambda phi: value_and_grad(objective, phi),
-        sweep=lambda phis: sweep(objective, phis),
-    )
+value_and_grad = jax.jit(jax.value_and_grad(loss, argnums=1, has_aux=True))
+"""``value_and_grad(objective, phi) -> ((J, aux), dJ/dphi)``: reverse mode
+through the checkpointed rollout, jitted."""
+
+sweep = jax.jit(jax.vmap(loss, in_axes=(None, 0)))
+"""``sweep(objective, phis) -> (J, aux)``: :func:`loss` at every point of
+``phis`` (leaves with a leading axis), all in one parallel batch, jitted."""
 
 
 def central_difference(value, phi: dict, path: str, h: float, index=()):
     """``(J(phi + h e) - J(phi - h e)) / 2h`` along one component of one leaf.
 
     Args:
-      value: ``value(phi) -> (J, aux)`` (e.g. ``compile_functions(...)['value']``).
+      value: ``value(phi) -> (J, aux)`` (e.g. ``functools.partial(value, objective)``).
       phi: the point (optimiser coordinates).
       path: the leaf.
       h: the step (> 0).
@@ -605,14 +606,14 @@ def _write_history(path, history, leaves):
         writer.writerows(rows)
 
 
-def _plot(path, history, leaves, sweep):
+def _plot(path, history, leaves, swept):
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     steps = [e["step"] for e in history]
-    panels = 3 if sweep is not None else 2
+    panels = 3 if swept is not None else 2
     fig, axes = plt.subplots(1, panels, figsize=(4.5 * panels, 3.5))
     axes[0].plot(steps, [e["loss"] for e in history], "o-")
     axes[0].set_xlabel("step")
@@ -624,8 +625,8 @@ def _plot(path, history, leaves, sweep):
     axes[1].set_xlabel("step")
     axes[1].set_ylabel("parameter value")
     axes[1].legend(fontsize=7)
-    if sweep is not None:
-        axes[2].plot(sweep["phi"], sweep["loss"], ".-", label="sweep")
+    if swept is not None:
+        axes[2].plot(swept["phi"], swept["loss"], ".-", label="sweep")
         axes[2].plot([e["phi"][leaves.paths[0]] for e in history], [e["loss"] for e in history], "o-", label="tuning")
         axes[2].set_xlabel(leaves.paths[0] + (" (log)" if leaves.log[0] else ""))
         axes[2].set_ylabel("objective")
@@ -664,13 +665,13 @@ def run(args) -> dict:
         velocity_weights=args.velocity_weights, height_weight=args.height_weight, energy_weight=args.energy_weight,
         smoothing=smoothing, friction=args.friction, seed=args.seed,
     )
-    fns = compile_functions(objective)
+    grad_fn = functools.partial(value_and_grad, objective)
     optimizer = optax.adam(args.lr) if args.optimizer == "adam" else optax.sgd(args.lr)
     if args.out:
         os.makedirs(args.out, exist_ok=True)
 
     t0 = time.perf_counter()
-    jax.block_until_ready(fns["value_and_grad"](phi0))
+    jax.block_until_ready(grad_fn(phi0))
     compile_s = time.perf_counter() - t0
     saved = []
 
@@ -680,17 +681,17 @@ def run(args) -> dict:
             _write_history(os.path.join(args.out, "history.csv"), saved, leaves)
 
     t1 = time.perf_counter()
-    _, history = tune(fns["value_and_grad"], phi0, leaves, optimizer, args.steps, not args.no_progress, save)
+    _, history = tune(grad_fn, phi0, leaves, optimizer, args.steps, not args.no_progress, save)
     wall_s = time.perf_counter() - t1
 
-    sweep = None
+    swept = None
     if args.sweep is not None:
         path = leaves.paths[0]
         grid = np.linspace(args.sweep_range[0], args.sweep_range[1], args.sweep)
-        losses, _ = fns["sweep"]({path: jnp.asarray(grid, dtype)})
+        losses, _ = sweep(objective, {path: jnp.asarray(grid, dtype)})
         losses = np.asarray(losses)
         best = int(np.argmin(losses))
-        sweep = dict(phi=grid.tolist(), loss=losses.tolist(), best_phi=float(grid[best]), best_loss=float(losses[best]))
+        swept = dict(phi=grid.tolist(), loss=losses.tolist(), best_phi=float(grid[best]), best_loss=float(losses[best]))
     best = min(history, key=lambda e: e["loss"])
     figures = dict(
         leaves=list(leaves.paths),
@@ -705,7 +706,7 @@ def run(args) -> dict:
         initial=dict(loss=history[0]["loss"], values=history[0]["values"]),
         final=dict(loss=history[-1]["loss"], values=history[-1]["values"]),
         best=dict(loss=best["loss"], values=best["values"], step=best["step"]),
-        sweep=sweep,
+        sweep=swept,
         compile_seconds=compile_s,
         wall_seconds=wall_s,
         history=history,
@@ -713,10 +714,10 @@ def run(args) -> dict:
     if args.out:
         with open(os.path.join(args.out, "tune.json"), "w") as f:
             json.dump(figures, f, indent=2)
-        if sweep is not None:
+        if swept is not None:
             with open(os.path.join(args.out, "sweep.csv"), "w") as f:
-                f.write("phi,loss\n" + "".join(f"{p},{v}\n" for p, v in zip(sweep["phi"], sweep["loss"])))
-        _plot(os.path.join(args.out, "tune.png"), history, leaves, sweep)
+                f.write("phi,loss\n" + "".join(f"{p},{v}\n" for p, v in zip(swept["phi"], swept["loss"])))
+        _plot(os.path.join(args.out, "tune.png"), history, leaves, swept)
     print(f"leaves             {', '.join(('log:' if lg else '') + p for p, lg in zip(leaves.paths, leaves.log))}")
     print(f"robots x duration  {args.robots} x {args.duration} s ({args.dtype}, {figures['device']})")
     print(f"compile time [s]   {compile_s:.1f}")
@@ -725,6 +726,6 @@ def run(args) -> dict:
           f"(best {best['loss']:.6g} at step {best['step']})")
     for p in leaves.paths:
         print(f"{p:18s} {figures['initial']['values'][p]} -> {figures['final']['values'][p]}")
-    if sweep is not None:
-        print(f"sweep best         {sweep['best_loss']:.6g} at {sweep['best_phi']:.4g} ({args.sweep} points)")
+    if swept is not None:
+        print(f"sweep best         {swept['best_loss']:.6g} at {swept['best_phi']:.4g} ({args.sweep} points)")
     return figures

@@ -3,11 +3,13 @@ the command line, and the closed-loop objective's gradient against central finit
 differences.
 
 One compilation of the closed loop in all: the objective's value-and-gradient on
-two robots for 0.2 s in float64 (the finite differences reuse its values, the
-command-line run reuses its executable through the compilation cache).
+two robots for 0.2 s in float64, with the MPC's QP converged (see
+``converged_mpc``); the finite differences and the command-line run reuse its
+executable.
 """
 
 import argparse
+import functools
 import json
 import math
 
@@ -17,6 +19,7 @@ import numpy as np
 import optax
 import pytest
 
+from jaxmpc import centroidal
 from jaxmpc.params import default_params
 from sims import tuning
 
@@ -221,3 +224,83 @@ def test_bad_command_line_options_exit_with_status_2(argv, capsys):
 def test_run_refuses_inconsistent_options_before_simulating(argv, message):
     with pytest.raises(ValueError, match=message):
         tuning.run(_args(argv + ["--dtype", "float64", "--no-progress"]))
+
+
+# ---------------------------------------------------------------- the closed-loop objective (one compilation)
+
+N_ROBOTS, DURATION = 2, 0.2
+K_CHECK = (0.0, 0.03, 0.1)
+FD_STEP = 1e-5
+MPC_EPS = 1e-8
+
+
+@pytest.fixture(scope="module")
+def converged_mpc():
+    """The controller's MPC solved to eps 1e-8 for this module.
+
+    The QP's implicit derivative (jaxmpc.qp.diff) is that of the exact
+    optimum; at the solver's default eps 1e-3 the MPC's forces are about 1 %
+    from it (jaxmpc.centroidal.solve) and the closed loop's derivative differs
+    from it by 50 % or more. The controller has no argument for the MPC's
+    solver settings, so ``centroidal.solve`` is rebound to itself with its
+    public ``eps_abs``/``eps_rel`` overrides while this module traces and runs.
+    """
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(centroidal, "solve", functools.partial(centroidal.solve, eps_abs=MPC_EPS, eps_rel=MPC_EPS))
+        yield
+
+
+@pytest.fixture(scope="module")
+def objective(params, converged_mpc):
+    return tuning.make_objective(params, tuning.parse_leaves(K, params), n_robots=N_ROBOTS, duration=DURATION)
+
+
+@pytest.fixture(scope="module")
+def evaluations(objective):
+    """((J, aux), dJ/dk) at each k of K_CHECK and at k +- FD_STEP, all through tuning.value_and_grad."""
+    points = sorted({k + s * FD_STEP for k in K_CHECK for s in (-1, 0, 1)})
+    return {k: tuning.value_and_grad(objective, {K: jnp.asarray(k)}) for k in points}
+
+
+def test_objective_is_the_mean_weighted_squared_tracking_error(objective, evaluations):
+    (value, aux), grad = evaluations[0.03]
+    assert np.isfinite(float(value)) and np.isfinite(float(grad[K]))
+    assert not np.any(aux["fallen"]) and int(np.sum(aux["safety_steps"])) == 0 and int(np.sum(aux["qp_failures"])) == 0
+    assert float(value) == pytest.approx(float(np.mean(aux["tracking"])), rel=1e-12)
+    w = np.asarray(objective.weights.velocity)
+    np.testing.assert_allclose(aux["tracking"], (np.asarray(aux["rms_velocity_error"]) ** 2) @ w, rtol=1e-12)
+
+
+def test_gradient_agrees_with_central_differences_at_three_k(evaluations):
+    for k in K_CHECK:
+        grad = float(evaluations[k][1][K])
+        fd = (float(evaluations[k + FD_STEP][0][0]) - float(evaluations[k - FD_STEP][0][0])) / (2 * FD_STEP)
+        assert np.sign(grad) == np.sign(fd), (k, grad, fd)
+        assert abs(grad - fd) <= 0.1 * abs(fd), (k, grad, fd)
+
+
+def test_a_small_gradient_step_from_k_0_1_lowers_the_objective(objective, evaluations):
+    """One sgd step of :func:`tuning.tune` on the closed loop, of length FD_STEP along -dJ/dk."""
+    (value, _), grad = evaluations[0.1]
+    lr = FD_STEP / abs(float(grad[K]))
+    _, history = tuning.tune(lambda phi: tuning.value_and_grad(objective, phi), {K: jnp.asarray(0.1)},
+                             objective.leaves, optax.sgd(lr), 1, progress=False)
+    assert history[0]["loss"] == float(value) and history[0]["grad"][K] == float(grad[K])
+    assert history[1]["values"][K] == pytest.approx(0.1 - FD_STEP * np.sign(float(grad[K])), abs=1e-15)
+    assert history[1]["loss"] < history[0]["loss"]
+
+
+def test_command_line_run_writes_history_table_and_plot(tmp_path, evaluations):
+    args = _args(["--robots", str(N_ROBOTS), "--duration", str(DURATION), "--dtype", "float64", "--steps", "1",
+                  "--lr", "1e-4", "--optimizer", "sgd", "--no-progress", "--out", str(tmp_path)])
+    figures = tuning.run(args)
+    (value, _), grad = evaluations[0.03]
+    assert figures["initial"]["loss"] == float(value)
+    assert figures["history"][0]["grad"][K] == float(grad[K])
+    assert figures["final"]["values"][K] == pytest.approx(0.03 - 1e-4 * float(grad[K]), rel=1e-12)
+    assert len(figures["history"]) == 2 and figures["sweep"] is None
+    for name in ("history.csv", "tune.json", "tune.png"):
+        assert (tmp_path / name).stat().st_size > 0
+    assert json.loads((tmp_path / "tune.json").read_text())["final"] == figures["final"]
+    lines = (tmp_path / "history.csv").read_text().splitlines()
+    assert lines[0].split(",")[:3] == ["step", "loss", "grad_norm"] and len(lines) == 3
