@@ -2,9 +2,12 @@
 
 Every run is one closed loop of :mod:`sims.closed_loop` from the standing
 start, ramping to one command (default 0.5 m/s forward, walking trot), under
-one disturbance of :mod:`sims.disturbances` of one size; a run's seed draws
-what the size leaves open (push time and side, noise stream, step places),
-the same draws for every kind and size. The runs of an experiment are the
+one disturbance of :mod:`sims.disturbances` of one size. A run's seed draws
+what the size leaves open (push time and side, noise stream, step places)
+and, for seeds above 0, an initial base velocity (normal, standard deviations
+``velocity_noise``, MuJoCo's ``qvel`` convention, from a stream of its own),
+so runs of one size differ even for kinds that draw nothing (friction,
+payload); the draws are the same for every kind and size. The runs of an experiment are the
 product of each kind's sizes with the seeds; they go through one compiled
 batched rollout a chunk at a time (the last chunk padded with copies of its
 last run), except that ``steps`` runs need box geoms in the model and run in
@@ -26,6 +29,7 @@ Public names:
   TARGETS                   (kind, size, survival) the issue asks for.
   Config                    what every run of an experiment shares.
   make_runs(sizes, seeds)   the table of runs.
+  initial_velocities(...)   the seeds' initial base velocities.
   simulate_chunk(...)       one chunk's rollout (jitted).
   compiled_chunk(...)       its executable for given shapes, compiled once per process.
   run_experiment(...)       the experiment, chunk by chunk, resumable.
@@ -58,6 +62,7 @@ __all__ = [
     "CONFIG_FILE",
     "Config",
     "make_runs",
+    "initial_velocities",
     "simulate_chunk",
     "compiled_chunk",
     "run_experiment",
@@ -101,6 +106,8 @@ class Config:
       friction: the set-up's foot/ground friction (runs of other kinds keep it).
       settings: :class:`sims.disturbances.Settings` (push window, steps, noise unit).
       step_boxes: box geoms of the ``steps`` set-up.
+      velocity_noise: standard deviations of a seed's initial base velocity
+        (linear [m/s], angular [rad/s]); seed 0 starts at rest.
       window: (t0, t1) [s] of the tracking errors (None: the second half).
       dtype: ``float32`` or ``float64``.
     """
@@ -113,6 +120,7 @@ class Config:
     friction: float = 1.0
     settings: dist.Settings = dist.Settings()
     step_boxes: int = 4
+    velocity_noise: tuple = (0.1, 0.1)
     window: tuple = None
     dtype: str = "float32"
 
@@ -131,6 +139,8 @@ class Config:
             raise ValueError(f"friction must be positive, got {self.friction}")
         if int(self.step_boxes) != self.step_boxes or self.step_boxes < 1:
             raise ValueError(f"step_boxes must be a positive integer, got {self.step_boxes}")
+        if len(self.velocity_noise) != 2 or not all(s >= 0 and np.isfinite(s) for s in self.velocity_noise):
+            raise ValueError(f"velocity_noise must be two non-negative numbers (linear, angular), got {self.velocity_noise}")
         if self.window is not None and not (len(self.window) == 2 and 0 <= self.window[0] < self.window[1] <= self.duration):
             raise ValueError(f"window must be (t0, t1) with 0 <= t0 < t1 <= duration = {self.duration}, got {self.window}")
         if self.dtype not in ("float32", "float64"):
@@ -145,6 +155,7 @@ class Config:
         """The settings as JSON-ready values (``config.json``)."""
         out = dataclasses.asdict(self)
         out["command"] = [float(c) for c in self.command]
+        out["velocity_noise"] = [float(v) for v in self.velocity_noise]
         out["window"] = None if self.window is None else [float(w) for w in self.window]
         out["settings"] = {k: list(v) if isinstance(v, tuple) else v for k, v in out["settings"].items()}
         return out
@@ -182,30 +193,45 @@ def make_runs(sizes: dict, seeds) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=list(_RUN_COLUMNS))
 
 
+def initial_velocities(seeds, velocity_noise, dtype=None):
+    """(runs, 6) initial base velocities of the seeds (module docstring); zero for seed 0."""
+    std = np.repeat(np.asarray(velocity_noise, dtype=float), 3)
+    rows = [np.zeros(6) if s == 0 else std * np.random.default_rng([int(s), 1]).standard_normal(6) for s in seeds]
+    return jnp.asarray(np.stack(rows), dtype=dtype)
+
+
 @functools.partial(jax.jit, static_argnames=("n_mpc_steps",))
-def simulate_chunk(setup, params, profiles, gait, disturbance, n_mpc_steps: int) -> dict:
-    """One chunk: :func:`sims.closed_loop.simulate` under ``disturbance``, the trace entries the metrics read plus q, v."""
-    _, trace = closed_loop.simulate(setup, params, profiles, gait, n_mpc_steps, disturbance=disturbance)
+def simulate_chunk(setup, params, profiles, gait, disturbance, base_velocity, n_mpc_steps: int) -> dict:
+    """One chunk: the closed loops of :mod:`sims.closed_loop` under ``disturbance``, started
+    with ``base_velocity`` (runs, 6) added to the base's ``qvel``; the trace entries the
+    metrics read plus q, v."""
+    n = base_velocity.shape[0]
+    state = closed_loop.init(setup, params, gait, n, disturbance=disturbance)
+    data = state.data.replace(qvel=state.data.qvel.at[:, :6].add(base_velocity.astype(state.data.qvel.dtype)))
+    observer = jax.vmap(dist.init_observer)(disturbance, jax.vmap(closed_loop.measure)(data))
+    state = state.replace(data=data, observer=observer)
+    _, trace = closed_loop.run(setup, params, profiles, state, n_mpc_steps, disturbance=disturbance)
     return {k: trace[k] for k in _TRACE_KEYS}
 
 
 _EXECUTABLES = []
 
 
-def compiled_chunk(setup, params, profiles, gait, disturbance, n_mpc_steps: int):
+def compiled_chunk(setup, params, profiles, gait, disturbance, base_velocity, n_mpc_steps: int):
     """The compiled :func:`simulate_chunk` for these arguments' shapes, and its compile time [s].
 
     Compiled once per process for each set-up object and shapes (0 s when
     it already was): call the executable with ``(setup, params, profiles,
-    gait, disturbance)``.
+    gait, disturbance, base_velocity)``.
     """
-    leaves, treedef = jax.tree_util.tree_flatten((params, profiles, gait, disturbance))
+    leaves, treedef = jax.tree_util.tree_flatten((params, profiles, gait, disturbance, base_velocity))
     key = (treedef, tuple((np.shape(x), jnp.result_type(x)) for x in leaves), n_mpc_steps)
     for k, s, exe in _EXECUTABLES:
         if s is setup and k == key:
             return exe, 0.0
     t0 = time.perf_counter()
-    exe = simulate_chunk.lower(setup, params, profiles, gait, disturbance, n_mpc_steps=n_mpc_steps).compile()
+    exe = simulate_chunk.lower(setup, params, profiles, gait, disturbance, base_velocity,
+                               n_mpc_steps=n_mpc_steps).compile()
     _EXECUTABLES.append((key, setup, exe))
     return exe, time.perf_counter() - t0
 
@@ -318,10 +344,11 @@ def run_experiment(sizes: dict, seeds, out_dir, config: Config = Config(), chunk
                 padded = pd.concat([part] + [part.iloc[-1:]] * (size - len(part)), ignore_index=True)
                 w = dist.make_disturbances(setup, [{k: s} for k, s in zip(padded.kind, padded["size"])],
                                            padded.seed.tolist(), config.settings, max_delay=max_delay, dtype=dtype)
-                executable, seconds = compiled_chunk(setup, params, profiles, gait, w, n_mpc_steps)
+                velocity = initial_velocities(padded.seed.tolist(), config.velocity_noise, dtype)
+                executable, seconds = compiled_chunk(setup, params, profiles, gait, w, velocity, n_mpc_steps)
                 compile_s += seconds
                 t0 = time.perf_counter()
-                trace = jax.device_get(executable(setup, params, profiles, gait, w))
+                trace = jax.device_get(executable(setup, params, profiles, gait, w, velocity))
                 m = closed_loop.metrics(trace, height, config.window)
                 rows = part.copy()
                 for k in sweep.METRICS:
@@ -388,7 +415,7 @@ def plot_survival(table: pd.DataFrame, out_dir) -> str:
     import matplotlib.pyplot as plt
 
     kinds = list(dict.fromkeys(table.kind))
-    fig, axs = plt.subplots(2, len(kinds), figsize=(3.6 * len(kinds), 6.0), squeeze=False)
+    fig, axs = plt.subplots(2, len(kinds), figsize=(3.6 * len(kinds), 6.0), squeeze=False, sharex="col")
     for j, kind in enumerate(kinds):
         t = table[table.kind == kind].sort_values("size")
         ax = axs[0, j]
@@ -493,6 +520,9 @@ def add_arguments(parser):
     parser.add_argument("--push-duration", type=_positive(float), default=d.push_duration,
                         help=f"push length [s] (default {d.push_duration:g})")
     parser.add_argument("--step-boxes", type=_positive(int), default=4, help="step boxes of a steps run (default 4)")
+    parser.add_argument("--velocity-noise", type=_pair, default=(0.1, 0.1), metavar="LIN,ANG",
+                        help="std of a seed's initial base velocity, linear [m/s] and angular [rad/s]; seed 0 starts "
+                             "at rest (default 0.1,0.1)")
     parser.add_argument("--window", type=_pair, default=None, metavar="T0,T1",
                         help="time window of the tracking errors [s] (default: the second half of the run)")
     parser.add_argument("--dtype", choices=("float32", "float64"), default="float32", help="JAX dtype (default float32)")
@@ -511,7 +541,7 @@ def config_from_args(args) -> Config:
     settings = dist.Settings(push_window=tuple(args.push_window), push_duration=args.push_duration)
     return Config(duration=args.duration, command=(args.vx, args.vy, args.wz), t_start=args.t_start,
                   t_ramp=args.t_ramp, gait=args.gait, friction=args.friction, settings=settings,
-                  step_boxes=args.step_boxes, window=None if args.window is None else tuple(args.window),
+                  step_boxes=args.step_boxes, velocity_noise=tuple(args.velocity_noise), window=None if args.window is None else tuple(args.window),
                   dtype=args.dtype)
 
 

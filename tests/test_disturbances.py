@@ -273,9 +273,11 @@ def loop_inputs(params):
 
 def _simulate(setup, params, loop_inputs, specs):
     gait, profiles, n = loop_inputs
-    w = dist.make_disturbances(setup, specs, [SEED] * len(specs), CONFIG.settings, dtype=jnp.float64)
-    exe, _ = robustness.compiled_chunk(setup, params, profiles, gait, w, n)
-    return w, jax.device_get(exe(setup, params, profiles, gait, w))
+    seeds = [SEED] * len(specs)
+    w = dist.make_disturbances(setup, specs, seeds, CONFIG.settings, dtype=jnp.float64)
+    velocity = robustness.initial_velocities(seeds, CONFIG.velocity_noise, jnp.float64)
+    exe, _ = robustness.compiled_chunk(setup, params, profiles, gait, w, velocity, n)
+    return w, jax.device_get(exe(setup, params, profiles, gait, w, velocity))
 
 
 @pytest.fixture(scope="module")
@@ -336,6 +338,13 @@ def test_experiment_rows_table_and_plot(batches, setup, params, tmp_path):
     for path in out["files"]:
         assert os.path.getsize(path) > 0
     assert "| lateral_push | 6 N s | 1 | 0.0 |" in open(out["files"][0]).read()
+
+
+def test_initial_velocities():
+    v = np.asarray(robustness.initial_velocities(range(2001), (0.1, 0.3)))
+    np.testing.assert_array_equal(v[0], 0.0)
+    np.testing.assert_allclose(v[1:].std(axis=0), [0.1] * 3 + [0.3] * 3, rtol=0.08)
+    np.testing.assert_array_equal(v[5], robustness.initial_velocities([5], (0.1, 0.3))[0])
 
 
 def test_summarize_counts_survivors():
