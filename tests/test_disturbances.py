@@ -353,3 +353,35 @@ def test_summarize_counts_survivors():
                              qp_failures=[0, 0, 4, 0]))
     table = robustness.summarize(rows)
     assert table.survival[0] == 0.75 and table.vx_error[0] == pytest.approx(0.2) and table.qp_failures[0] == 1.0
+
+
+def test_gradients_match_finite_differences(params, setup):
+    """Push and measurement noise are differentiable in their sizes (no NaN at zero noise)."""
+    w = _one(dist.make_disturbances(setup, [{"push": 0.9, "noise": 0.0}], [4], dist.Settings(push_window=(0.1, 0.1))))
+    meas = _measurement(params)
+    tick = 120
+
+    def push(impulse, direction):
+        return jnp.sum(dist.push_wrench(w.replace(push_impulse=impulse, push_direction=direction), meas.q, tick,
+                                        setup.timestep)[:2] * jnp.array([1.0, 2.0]))
+
+    def seen(std):
+        out, _ = dist.observe(w.replace(noise_std=std), dist.init_observer(w, meas), meas, params.model)
+        return jnp.sum(out.q[7:] * jnp.arange(12.0)) + jnp.sum(out.v) + jnp.sum(out.q[:7])
+
+    args = (w.push_impulse, w.push_direction)
+    grads = jax.jit(jax.grad(push, argnums=(0, 1)))(*args)
+    for i, g in enumerate(grads):
+        e = 1e-6
+        plus = list(args)
+        minus = list(args)
+        plus[i] = plus[i] + e
+        minus[i] = minus[i] - e
+        assert float(g) == pytest.approx(float((push(*plus) - push(*minus)) / (2 * e)), rel=1e-6)
+    g = np.asarray(jax.jit(jax.grad(seen))(w.noise_std))
+    assert np.all(np.isfinite(g))
+    for i in range(6):
+        e = np.zeros(6)
+        e[i] = 1e-6
+        fd = (seen(w.noise_std + e) - seen(w.noise_std - e)) / 2e-6
+        assert g[i] == pytest.approx(float(fd), rel=1e-5, abs=1e-8)
