@@ -29,7 +29,7 @@ demo: setup
 	$(BIN)/jaxmpc walk
 
 test: setup $(TSID_STAMP)
-	JAXMPC_TSID_PYTHON=$(CURDIR)/$(TSID_VENV)/bin/python $(BIN)/pytest -q
+	JAXMPC_TSID_PYTHON=$(CURDIR)/$(TSID_VENV)/bin/python $(BIN)/pytest -v --durations=30
 
 clean:
 	rm -rf $(VENV) $(TSID_VENV) .jax_cache .pytest_cache
