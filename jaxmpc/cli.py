@@ -29,6 +29,7 @@ COMMANDS = {
 """``jaxmpc NAME`` -> (module with ``add_arguments`` and ``run``, help line)."""
 
 BENCHMARKS = {
+    "qp": "jaxmpc.benchmarks.qp",
     "rbd": "jaxmpc.benchmarks.rbd",
     "rollout": "sims.benchmark",
     "robustness": "sims.robustness",
