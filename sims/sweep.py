@@ -62,6 +62,7 @@ Public names:
 
 import argparse
 import dataclasses
+import functools
 import hashlib
 import io
 import itertools
@@ -77,7 +78,7 @@ import numpy as np
 import pandas as pd
 
 from jaxmpc import gait as gaits
-from jaxmpc import joystick
+from jaxmpc import joystick, parallel
 from jaxmpc.params import Params, default_params
 from sims import closed_loop
 
@@ -469,19 +470,38 @@ def _chunk(setup, params, profiles, base_velocity, gait, n_mpc_steps, batched):
     return {k: trace[k] for k in _TRACE_KEYS}
 
 
-_chunk_jit = jax.jit(_chunk, static_argnames=("n_mpc_steps", "batched"))
+def _chunk_split(setup, params, profiles, base_velocity, gait, n_mpc_steps, batched, mesh):
+    """:func:`_chunk` with its runs split over ``mesh`` (:func:`jaxmpc.parallel.over_runs`)."""
+    fn = functools.partial(_chunk, n_mpc_steps=n_mpc_steps, batched=batched)
+    in_batched = (False, parallel.batched_spec(params, batched, _set), True, True, False)
+    out_batched = {k: k != "t" for k in _TRACE_KEYS}
+    return parallel.over_runs(fn, in_batched, out_batched, mesh)(setup, params, profiles, base_velocity, gait)
+
+
+_chunk_jit = jax.jit(_chunk_split, static_argnames=("n_mpc_steps", "batched", "mesh"))
 _EXECUTABLES = []
+_PLACED = []
 
 
-def _executable(setup, args, n_mpc_steps, batched):
+def _setup_on(setup, mesh):
+    """``setup`` replicated on ``mesh``, once per process (so its compiled chunk is found again)."""
+    for s, m, placed in _PLACED:
+        if s is setup and m == mesh:
+            return placed
+    placed = parallel.place(setup, False, mesh)
+    _PLACED.append((setup, mesh, placed))
+    return placed
+
+
+def _executable(setup, args, n_mpc_steps, batched, mesh):
     """The compiled chunk for these shapes (compiled once per process), and its compile time [s]."""
     leaves, treedef = jax.tree_util.tree_flatten(args)
-    key = (treedef, tuple((np.shape(x), jnp.result_type(x)) for x in leaves), n_mpc_steps, batched)
+    key = (treedef, tuple((np.shape(x), jnp.result_type(x)) for x in leaves), n_mpc_steps, batched, mesh)
     for k, s, exe in _EXECUTABLES:
         if s is setup and k == key:
             return exe, 0.0
     t0 = time.perf_counter()
-    exe = _chunk_jit.lower(setup, *args, n_mpc_steps=n_mpc_steps, batched=batched).compile()
+    exe = _chunk_jit.lower(setup, *args, n_mpc_steps=n_mpc_steps, batched=batched, mesh=mesh).compile()
     _EXECUTABLES.append((key, setup, exe))
     return exe, time.perf_counter() - t0
 
@@ -563,7 +583,8 @@ def _append(path, rows: pd.DataFrame, columns):
 
 
 def run_sweep(spec: SweepSpec, out_dir, config: SweepConfig = SweepConfig(), chunk_size: int = 1024,
-              params: Params = None, setup=None, max_chunks: int = None, on_chunk=None, progress: bool = True) -> dict:
+              params: Params = None, setup=None, max_chunks: int = None, on_chunk=None, progress: bool = True,
+              devices=None) -> dict:
     """Run every run of ``spec`` not yet in ``out_dir/results.csv``, chunk by chunk.
 
     Args:
@@ -572,7 +593,8 @@ def run_sweep(spec: SweepSpec, out_dir, config: SweepConfig = SweepConfig(), chu
       config: what the runs share (:class:`SweepConfig`).
       chunk_size: runs simulated at once. A sweep with fewer runs uses its
         run count, so every chunk of a sweep (and of its resumptions) has the
-        same shape and one compilation serves them all.
+        same shape and one compilation serves them all. With several devices
+        it is rounded up to a multiple of their count.
       params: base parameters (default: :func:`jaxmpc.params.default_params`
         in ``config.dtype``).
       setup: the MJX set-up (default: :func:`sims.closed_loop.make_setup`
@@ -582,10 +604,13 @@ def run_sweep(spec: SweepSpec, out_dir, config: SweepConfig = SweepConfig(), chu
       on_chunk: called with each chunk's rows (a DataFrame) once they are
         written.
       progress: show a tqdm progress bar (runs done / total).
+      devices: the devices a chunk is split over, its runs evenly
+        (:func:`jaxmpc.parallel.over_runs`; default: every local device).
 
     Returns:
       dict: ``runs`` (in the sweep), ``skipped`` (already in the file),
       ``computed`` (this call), ``remaining``, ``chunks``, ``chunk_size``,
+      ``devices`` (each chunk's runs are split over them),
       ``compile_seconds``, ``run_seconds`` (simulation after compilation,
       including the host's metrics and writes), ``robot_seconds_per_second``
       (computed runs times their duration per second of ``run_seconds``;
@@ -616,10 +641,12 @@ def run_sweep(spec: SweepSpec, out_dir, config: SweepConfig = SweepConfig(), chu
     _check_header(path, columns)
     done = set(load_results(path).run_id)
     todo = runs[~runs.run_id.isin(done)].reset_index(drop=True)
-    size = min(int(chunk_size), len(runs))
+    mesh = parallel.runs_mesh(devices)
+    size = parallel.padded_size(min(int(chunk_size), len(runs)), mesh)
     n_mpc_steps = config.n_mpc_steps(params.timing)
     if setup is None:
         setup = closed_loop.make_setup(params, friction=config.friction)
+    setup = _setup_on(setup, mesh)
     gait = gaits.library_gait(config.gait, params.timing)
     height = float(params.robot.height)
 
@@ -641,7 +668,8 @@ def run_sweep(spec: SweepSpec, out_dir, config: SweepConfig = SweepConfig(), chu
                 base_velocities(padded.seed.to_numpy(), config.velocity_noise, dtype),
                 gait,
             )
-            exe, c = _executable(setup, args, n_mpc_steps, batched)
+            args = parallel.place(args, (parallel.batched_spec(batch, batched, _set), True, True, False), mesh)
+            exe, c = _executable(setup, args, n_mpc_steps, batched, mesh)
             compile_s += c
             t0 = time.perf_counter()
             trace = jax.device_get(exe(setup, *args))
@@ -665,6 +693,7 @@ def run_sweep(spec: SweepSpec, out_dir, config: SweepConfig = SweepConfig(), chu
         remaining=len(todo) - computed,
         chunks=chunks,
         chunk_size=size,
+        devices=int(mesh.devices.size),
         compile_seconds=compile_s,
         run_seconds=run_s,
         robot_seconds_per_second=(computed * config.duration / run_s) if run_s > 0 else None,
@@ -950,7 +979,8 @@ def run(args) -> dict:
     if "runs" in figures:
         print(f"runs               {figures['runs']} (skipped {figures['skipped']}, computed {figures['computed']}, "
               f"remaining {figures['remaining']})")
-        print(f"chunks             {figures['chunks']} of {figures['chunk_size']} runs")
+        print(f"chunks             {figures['chunks']} of {figures['chunk_size']} runs, over "
+              f"{figures['devices']} device(s)")
         print(f"compile time [s]   {figures['compile_seconds']:.2f}")
         print(f"run time [s]       {figures['run_seconds']:.2f}")
         print(f"wall time [s]      {figures['wall_seconds']:.2f}")

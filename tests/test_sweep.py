@@ -409,3 +409,28 @@ def test_sweep_k_script_sweeps_4096_runs_and_plots_existing_results(params, swep
     out = tmp_path / "figures.json"
     assert script.main(["--out", str(swept["out"]), "--plots-only", "--json", str(out)]) == 0
     assert json.loads(out.read_text())["rows"] == len(swept["results"])
+
+
+def test_a_sweep_split_over_four_devices_equals_the_one_device_sweep(swept, tmp_path):
+    """The same sweep in a child process with four host devices: its chunk of 3 runs is padded to 4, one
+    run per device, and every run's metrics are those of the one-device chunk."""
+    from test_parallel import run_on_four_devices
+
+    out = run_on_four_devices(f"""
+        import json, sys
+        import jax
+        jax.config.update("jax_enable_x64", True)
+        sys.path.insert(0, "tests")
+        from test_sweep import CHUNK, CONFIG, SPEC
+        from sims import sweep
+        figures = sweep.run_sweep(SPEC, {str(tmp_path)!r}, CONFIG, CHUNK, progress=False)
+        print(json.dumps(dict(devices=figures["devices"], chunk_size=figures["chunk_size"], chunks=figures["chunks"])))
+    """)
+    assert out == dict(devices=4, chunk_size=4, chunks=1)
+    split = sweep.load_results(tmp_path / sweep.RESULTS_FILE).set_index("run_id").sort_index()
+    one = swept["results"].set_index("run_id").sort_index()
+    assert list(split.index) == list(one.index)
+    for name in ("fallen", "qp_failures", "safety_steps"):
+        np.testing.assert_array_equal(split[name], one[name], err_msg=name)
+    for name in ("vx_error", "vy_error", "wz_error", "height_error", "tau_peak", "energy"):
+        np.testing.assert_allclose(split[name], one[name], rtol=1e-7, atol=1e-10, err_msg=name)
