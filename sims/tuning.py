@@ -52,7 +52,7 @@ import numpy as np
 
 from jaxmpc import centroidal
 from jaxmpc import gait as gaits
-from jaxmpc import joystick
+from jaxmpc import joystick, parallel
 from jaxmpc.params import Params, default_params
 from jaxmpc.pytree import pytree_dataclass, static_field
 from sims import closed_loop
@@ -259,6 +259,8 @@ class Objective:
       leaves: the tuned leaves (static).
       n_mpc_steps: MPC steps per rollout (static).
       start_step: MPC steps left out of the score at the start (static).
+      mesh: the devices the batch's rollouts are split over (static; see
+        :func:`jaxmpc.parallel.over_runs`).
     """
 
     setup: closed_loop.Setup
@@ -270,13 +272,14 @@ class Objective:
     leaves: LeafSpec = static_field(LeafSpec())
     n_mpc_steps: int = static_field(25)
     start_step: int = static_field(0)
+    mesh: object = static_field(None)
 
 
 def make_objective(params: Params, leaves: LeafSpec, *, n_robots: int, duration: float, start: float = 0.0,
                    gait: str = "walking_trot", command_ranges=((0.0, 0.5), (-0.2, 0.2), (-0.3, 0.3)),
                    base_velocity_std: float = 0.05, velocity_weights=(1.0, 1.0, 0.1), height_weight: float = 0.0,
                    energy_weight: float = 0.0, smoothing=None, friction: float = 1.0, seed: int = 0,
-                   ls_iterations: int = 8) -> Objective:
+                   ls_iterations: int = 8, devices=None) -> Objective:
     """Build an :class:`Objective` (the MJX model is built here, with ``opt.iterations = 1``).
 
     Args:
@@ -291,11 +294,14 @@ def make_objective(params: Params, leaves: LeafSpec, *, n_robots: int, duration:
       smoothing: dict path -> sigma (optimiser coordinates); missing: 0.
       friction: foot/ground friction coefficient.
       ls_iterations: MJX line-search iterations.
+      devices: the devices the rollouts are split over, evenly (default:
+        every local device).
 
     Raises:
       ValueError: for a duration that is not a positive multiple of
         ``dt_mpc``, a start outside [0, duration), negative weights or
-        sigmas, or a smoothing entry for a leaf that is not tuned.
+        sigmas, a smoothing entry for a leaf that is not tuned, or a batch
+        that does not split evenly over the devices.
     """
     dt_mpc = params.timing.dt_mpc
     n_mpc = int(round(duration / dt_mpc))
@@ -313,10 +319,14 @@ def make_objective(params: Params, leaves: LeafSpec, *, n_robots: int, duration:
     w = np.asarray(velocity_weights, dtype=float)
     if w.shape != (3,) or np.any(~(w >= 0)) or not height_weight >= 0 or not energy_weight >= 0:
         raise ValueError("weights must be non-negative, with three velocity weights (vx, vy, wz)")
+    mesh = parallel.runs_mesh(devices)
+    if n_robots % mesh.devices.size:
+        raise ValueError(f"n_robots must be a multiple of the {mesh.devices.size} devices it is split over, "
+                         f"got {n_robots}")
     dtype = jnp.asarray(params.footsteps.k_feedback).dtype
     setup = closed_loop.make_setup(params, friction=friction, solver_iterations=1, ls_iterations=ls_iterations)
     batch = sample_batch(seed, n_robots, command_ranges, base_velocity_std, leaves, params, dtype)
-    return Objective(
+    objective = Objective(
         setup=setup,
         params=params,
         gait=gaits.library_gait(gait, params.timing),
@@ -329,7 +339,9 @@ def make_objective(params: Params, leaves: LeafSpec, *, n_robots: int, duration:
         leaves=leaves,
         n_mpc_steps=n_mpc,
         start_step=start_step,
+        mesh=mesh,
     )
+    return parallel.place(objective, False, mesh)
 
 
 def _robot_params(objective: Objective, phi: dict):
@@ -364,13 +376,19 @@ def loss(objective: Objective, phi: dict):
       m/s, rad/s], ``fallen``, ``safety_steps`` and ``qp_failures`` (MPC
       steps whose QP was not solved).
     """
-    setup = objective.setup
     params, axes = _robot_params(objective, phi)
-    n = objective.batch.base_velocity.shape[0]
-    state = closed_loop.init(setup, params, objective.gait, n, axes)
-    qvel = state.data.qvel.at[:, :6].set(objective.batch.base_velocity.astype(state.data.qvel.dtype))
-    state = state.replace(data=state.data.replace(qvel=qvel))
-    _, trace = closed_loop.run(setup, params, objective.batch.profiles, state, objective.n_mpc_steps, axes)
+
+    def simulate(setup, gait, params, profiles, base_velocity):
+        state = closed_loop.init(setup, params, gait, base_velocity.shape[0], axes)
+        qvel = state.data.qvel.at[:, :6].set(base_velocity.astype(state.data.qvel.dtype))
+        state = state.replace(data=state.data.replace(qvel=qvel))
+        _, trace = closed_loop.run(setup, params, profiles, state, objective.n_mpc_steps, axes)
+        return {k: trace[k] for k in ("velocity", "command", "height", "energy", "fallen", "safety_steps",
+                                      "qp_status")}
+
+    batched = parallel.batched_spec(objective.params, objective.leaves.paths, set_leaf)
+    split = parallel.over_runs(simulate, (False, False, batched, True, True), True, objective.mesh)
+    trace = split(objective.setup, objective.gait, params, objective.batch.profiles, objective.batch.base_velocity)
     s = objective.start_step
     error = trace["velocity"][:, s:] - trace["command"][:, s:]
     w = objective.weights
@@ -453,7 +471,9 @@ def tune(value_and_grad, phi0: dict, leaves: LeafSpec, optimizer, steps: int, pr
 
     if steps < 0:
         raise ValueError(f"steps must be non-negative, got {steps}")
-    phi = {p: jnp.asarray(v) for p, v in phi0.items()}
+    # strongly typed from the start: optax's updates are, and a weak-typed first point would compile the
+    # objective a second time
+    phi = {p: jnp.asarray(v, dtype=jnp.asarray(v).dtype) for p, v in phi0.items()}
     opt_state = optimizer.init(phi)
     history = []
     bar = tqdm(total=steps + 1, disable=not progress, desc="tune", unit="eval")
@@ -703,6 +723,7 @@ def run(args) -> dict:
         duration=args.duration,
         dtype=args.dtype,
         device=jax.devices()[0].platform,
+        devices=int(objective.mesh.devices.size),
         initial=dict(loss=history[0]["loss"], values=history[0]["values"]),
         final=dict(loss=history[-1]["loss"], values=history[-1]["values"]),
         best=dict(loss=best["loss"], values=best["values"], step=best["step"]),
@@ -719,7 +740,8 @@ def run(args) -> dict:
                 f.write("phi,loss\n" + "".join(f"{p},{v}\n" for p, v in zip(swept["phi"], swept["loss"])))
         _plot(os.path.join(args.out, "tune.png"), history, leaves, swept)
     print(f"leaves             {', '.join(('log:' if lg else '') + p for p, lg in zip(leaves.paths, leaves.log))}")
-    print(f"robots x duration  {args.robots} x {args.duration} s ({args.dtype}, {figures['device']})")
+    print(f"robots x duration  {args.robots} x {args.duration} s ({args.dtype}, {figures['device']}, split over "
+          f"{figures['devices']} device(s))")
     print(f"compile time [s]   {compile_s:.1f}")
     print(f"wall time [s]      {wall_s:.1f} for {args.steps + 1} gradient evaluations")
     print(f"objective          {figures['initial']['loss']:.6g} -> {figures['final']['loss']:.6g} "

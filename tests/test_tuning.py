@@ -259,7 +259,7 @@ def objective(params, converged_mpc):
 def evaluations(objective):
     """((J, aux), dJ/dk) at each k of K_CHECK and at k +- FD_STEP, all through tuning.value_and_grad."""
     points = sorted({k + s * FD_STEP for k in K_CHECK for s in (-1, 0, 1)})
-    return {k: tuning.value_and_grad(objective, {K: jnp.asarray(k)}) for k in points}
+    return {k: tuning.value_and_grad(objective, {K: jnp.asarray(k, jnp.float64)}) for k in points}
 
 
 def test_objective_is_the_mean_weighted_squared_tracking_error(objective, evaluations):
@@ -283,7 +283,7 @@ def test_a_small_gradient_step_from_k_0_1_lowers_the_objective(objective, evalua
     """One sgd step of :func:`tuning.tune` on the closed loop, of length FD_STEP along -dJ/dk."""
     (value, _), grad = evaluations[0.1]
     lr = FD_STEP / abs(float(grad[K]))
-    _, history = tuning.tune(lambda phi: tuning.value_and_grad(objective, phi), {K: jnp.asarray(0.1)},
+    _, history = tuning.tune(lambda phi: tuning.value_and_grad(objective, phi), {K: jnp.asarray(0.1, jnp.float64)},
                              objective.leaves, optax.sgd(lr), 1, progress=False)
     assert history[0]["loss"] == float(value) and history[0]["grad"][K] == float(grad[K])
     assert history[1]["values"][K] == pytest.approx(0.1 - FD_STEP * np.sign(float(grad[K])), abs=1e-15)
@@ -304,3 +304,38 @@ def test_command_line_run_writes_history_table_and_plot(tmp_path, evaluations):
     assert json.loads((tmp_path / "tune.json").read_text())["final"] == figures["final"]
     lines = (tmp_path / "history.csv").read_text().splitlines()
     assert lines[0].split(",")[:3] == ["step", "loss", "grad_norm"] and len(lines) == 3
+
+
+def test_the_batch_split_over_two_devices_gives_the_same_value_and_gradient(evaluations):
+    """The objective of this module in a child process with four host devices, its two robots split over two
+    of them (one each): the value and dJ/dk at k = 0.03 are those of the one-device evaluation. Over all four
+    devices the two robots are refused."""
+    from test_parallel import run_on_four_devices
+
+    out = run_on_four_devices(f"""
+        import functools, json
+        import jax, jax.numpy as jnp
+        jax.config.update("jax_enable_x64", True)
+        from jaxmpc import centroidal
+        from jaxmpc.params import default_params
+        from sims import tuning
+        centroidal.solve = functools.partial(centroidal.solve, eps_abs={MPC_EPS!r}, eps_rel={MPC_EPS!r})
+        params = default_params(jnp.float64)
+        objective = tuning.make_objective(params, tuning.parse_leaves({K!r}, params), n_robots={N_ROBOTS},
+                                          duration={DURATION!r}, devices=jax.devices()[:2])
+        (value, aux), grad = tuning.value_and_grad(objective, {{{K!r}: jnp.asarray(0.03, jnp.float64)}})
+        try:
+            tuning.make_objective(params, objective.leaves, n_robots={N_ROBOTS}, duration={DURATION!r})
+            refused = ""
+        except ValueError as e:
+            refused = str(e)
+        print(json.dumps(dict(devices=int(objective.mesh.devices.size), value=float(value), grad=float(grad[{K!r}]),
+                              tracking=[float(t) for t in aux["tracking"]], refused=refused)))
+    """)
+    (value, aux), grad = evaluations[0.03]
+    assert out["devices"] == 2
+    assert "n_robots must be a multiple of the 4 devices" in out["refused"]
+    assert out["value"] == pytest.approx(float(value), rel=1e-9)
+    assert out["grad"] == pytest.approx(float(grad[K]), rel=1e-6)
+    np.testing.assert_allclose(out["tracking"], np.asarray(aux["tracking"]), rtol=1e-9)
+
