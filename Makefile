@@ -7,8 +7,10 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 TSID_VENV := .venv-tsid
 TSID_STAMP := $(TSID_VENV)/.installed
-export JAX_COMPILATION_CACHE_DIR := $(CURDIR)/.jax_cache
-export JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS := 1
+# `make demo` keeps JAX's compiled programs in .jax_cache/ (a second walk starts in seconds);
+# the tests run without that cache (see tests/conftest.py).
+demo: export JAX_COMPILATION_CACHE_DIR := $(CURDIR)/.jax_cache
+demo: export JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS := 1
 
 .PHONY: setup demo test bench clean
 

@@ -2,16 +2,15 @@
 
 float64 is on for the whole suite: most tests compare against Pinocchio, TSID
 and OSQP in double precision. Tests of float32 behaviour pass float32 arrays
-explicitly. The persistent compilation cache keeps repeated runs fast.
-"""
+explicitly.
 
-import os
+JAX's persistent compilation cache is off: XLA:CPU (jaxlib 0.10.2) aborted
+the whole test process while serialising a closed-loop gradient executable
+into it, and CI starts from an empty cache, so it would only add writes.
+Compiled programs are shared through module-scoped fixtures instead.
+"""
 
 import jax
 
 jax.config.update("jax_enable_x64", True)
-jax.config.update(
-    "jax_compilation_cache_dir",
-    os.environ.get("JAXMPC_JAX_CACHE", os.path.join(os.path.dirname(__file__), "..", ".jax_cache")),
-)
-jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+jax.config.update("jax_enable_compilation_cache", False)

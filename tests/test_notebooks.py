@@ -4,9 +4,8 @@ Each notebook is executed by nbclient in a fresh kernel of this interpreter
 (a kernel spec written to a temporary folder, so no installed kernel is
 picked up), from the repository root, at the CI size
 (``JAXMPC_NOTEBOOK_SIZE=ci``), with its files written under a temporary
-folder (``JAXMPC_NOTEBOOK_OUT``). The kernels share the suite's persistent
-compilation cache: 04_rerun compiles the same closed-loop segment as
-01_quickstart, so it runs after it and finds it in the cache.
+folder (``JAXMPC_NOTEBOOK_OUT``), with JAX's persistent compilation cache
+off as in the rest of the suite (see ``conftest.py``).
 
 The committed notebooks carry no outputs; the executed copies must show
 their figures inline and write the files they say they write.
@@ -16,7 +15,6 @@ import json
 import sys
 from pathlib import Path
 
-import jax
 import nbformat
 import pytest
 from jupyter_client.kernelspec import KernelSpecManager
@@ -72,7 +70,7 @@ def _figures(nb):
 def test_notebook_runs_top_to_bottom(path, kernel_dir, tmp_path, monkeypatch):
     monkeypatch.setenv("JAXMPC_NOTEBOOK_SIZE", "ci")
     monkeypatch.setenv("JAXMPC_NOTEBOOK_OUT", str(tmp_path))
-    monkeypatch.setenv("JAXMPC_JAX_CACHE", str(Path(jax.config.jax_compilation_cache_dir).resolve()))
+    monkeypatch.setenv("JAX_ENABLE_COMPILATION_CACHE", "false")
     nb = nbformat.read(path, as_version=4)
     km = KernelManager(kernel_name=KERNEL, kernel_spec_manager=KernelSpecManager(kernel_dirs=[str(kernel_dir)]))
     NotebookClient(nb, km=km, timeout=CELL_TIMEOUT, resources={"metadata": {"path": str(ROOT)}}).execute()
