@@ -18,7 +18,8 @@ import json
 import os
 import sys
 
-import numpy as np
+
+from jaxmpc import argtypes
 
 __all__ = ["main", "build_parser"]
 
@@ -42,55 +43,24 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message}\n")
 
 
-def positive_int(text):
-    """argparse type: an integer >= 1."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}")
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be a positive integer, got {value}")
-    return value
-
-
-def positive_float(text):
-    """argparse type: a finite number > 0."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a positive number, got {text!r}")
-    if not np.isfinite(value) or value <= 0:
-        raise argparse.ArgumentTypeError(f"must be a positive number, got {text}")
-    return value
-
-
-def _choice(names, what):
-    def parse(text):
-        if text not in names:
-            raise argparse.ArgumentTypeError(f"unknown {what} {text!r}; choose one of {', '.join(names)}")
-        return text
-
-    return parse
-
-
 def _walk_arguments(p):
     from jaxmpc import gait, joystick
 
-    p.add_argument("--robots", type=positive_int, default=4, help="number of robots simulated in parallel (default 4)")
-    p.add_argument("--duration", type=positive_float, default=5.0, help="simulated time [s] (default 5.0)")
+    p.add_argument("--robots", type=argtypes.positive_int, default=4, help="number of robots simulated in parallel (default 4)")
+    p.add_argument("--duration", type=argtypes.positive_float, default=5.0, help="simulated time [s] (default 5.0)")
     p.add_argument(
         "--gait",
-        type=_choice(gait.GAIT_NAMES, "gait"),
+        type=argtypes.choice(gait.GAIT_NAMES, "gait"),
         default="walking_trot",
         help=f"gait: {', '.join(gait.GAIT_NAMES)} (default walking_trot)",
     )
     p.add_argument(
         "--profile",
-        type=_choice(tuple(joystick.PROFILES), "profile"),
+        type=argtypes.choice(tuple(joystick.PROFILES), "profile"),
         default="forward",
         help=f"velocity profile: {', '.join(joystick.PROFILES)} (default forward: ramp to 0.5 m/s)",
     )
-    p.add_argument("--friction", type=positive_float, default=1.0, help="foot/ground friction coefficient (default 1.0)")
+    p.add_argument("--friction", type=argtypes.positive_float, default=1.0, help="foot/ground friction coefficient (default 1.0)")
     p.add_argument("--plot", metavar="PATH", default="out/walk_velocity.png",
                    help="velocity-tracking plot (PNG) (default out/walk_velocity.png; '' for none)")
     p.add_argument("--rrd", metavar="PATH", help="also write a rerun recording of the first robots (at most 4)")

@@ -40,7 +40,6 @@ Public names:
 
 import dataclasses
 import functools
-import json
 import os
 import time
 
@@ -49,6 +48,7 @@ import jax.numpy as jnp
 import numpy as np
 import pandas as pd
 
+from jaxmpc import argtypes
 from jaxmpc import gait as gaits
 from jaxmpc.params import default_params
 from sims import closed_loop
@@ -246,30 +246,6 @@ def _make_setup(params, config: Config, group: str):
     return closed_loop.make_setup(params, friction=config.friction)
 
 
-def _check_config(out_dir, record):
-    path = os.path.join(out_dir, CONFIG_FILE)
-    if os.path.exists(path):
-        with open(path) as f:
-            old = json.load(f)
-        changed = sorted(k for k in set(old) | set(record) if old.get(k) != record.get(k))
-        if changed:
-            raise ValueError(
-                f"{out_dir} holds an experiment with other shared settings ({', '.join(changed)} differ): "
-                "rerun with the same settings to resume it, or choose another output folder"
-            )
-    else:
-        with open(path, "w") as f:
-            json.dump(record, f, indent=2)
-
-
-def _append(path, rows: pd.DataFrame, columns):
-    new = not os.path.exists(path) or os.path.getsize(path) == 0
-    with open(path, "a") as f:
-        rows.to_csv(f, header=new, index=False, columns=list(columns))
-        f.flush()
-        os.fsync(f.fileno())
-
-
 def _max_delay(runs, dt):
     delays = runs.loc[runs.kind == "delay", "size"]
     return int(round(delays.max() / dt)) if len(delays) else 0
@@ -312,7 +288,7 @@ def run_experiment(sizes: dict, seeds, out_dir, config: Config = Config(), chunk
     columns = [*_RUN_COLUMNS, *sweep.METRICS, "survived"]
     os.makedirs(out_dir, exist_ok=True)
     max_delay = _max_delay(runs, params.timing.dt)
-    _check_config(out_dir, dict(config.record(), max_delay=max_delay))
+    sweep.check_config(out_dir, dict(config.record(), max_delay=max_delay), what="robustness experiment")
     path = os.path.join(out_dir, RESULTS_FILE)
     done = set(sweep.load_results(path).run_id)
     todo = runs[~runs.run_id.isin(done)].reset_index(drop=True)
@@ -354,7 +330,7 @@ def run_experiment(sizes: dict, seeds, out_dir, config: Config = Config(), chunk
                 for k in sweep.METRICS:
                     rows[k] = np.asarray(m[k])[: len(part)]
                 rows["survived"] = ~rows["fallen"].astype(bool)
-                _append(path, rows, columns)
+                sweep.append_rows(path, rows, columns)
                 run_s += time.perf_counter() - t0
                 chunks += 1
                 computed += len(part)
@@ -481,53 +457,38 @@ def _pair(text):
     return values
 
 
-def _positive(kind):
-    import argparse
-
-    def parse(text):
-        try:
-            value = kind(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"must be a positive number, got {text!r}")
-        if not value > 0:
-            raise argparse.ArgumentTypeError(f"must be a positive number, got {text!r}")
-        return value
-
-    return parse
-
-
 def add_arguments(parser):
     """Options of ``jaxmpc bench robustness``."""
     d = dist.Settings()
     defaults = "; ".join(f"{k}={','.join(f'{v:g}' for v in s)}" for k, s in DEFAULT_DISTURBANCES.items())
     parser.add_argument(
         "--disturbance", action="append", type=_disturbance, default=None, metavar="KIND=SIZES",
-        help=f"a kind of disturbance and its sizes (repeatable; sizes as a,b,c or lin:A:B:N). Kinds: "
+        help="a kind of disturbance and its sizes (repeatable; sizes as a,b,c or lin:A:B:N). Kinds: "
              + "; ".join(f"{k}: {v}" for k, v in dist.KINDS.items()) + f". Default: {defaults}")
-    parser.add_argument("--seeds", type=_positive(int), default=128,
+    parser.add_argument("--seeds", type=argtypes.positive(int), default=128,
                         help="seeds per size (push time and side, noise, steps; default 128)")
-    parser.add_argument("--duration", type=_positive(float), default=5.0, help="simulated time per run [s] (default 5)")
+    parser.add_argument("--duration", type=argtypes.positive(float), default=5.0, help="simulated time per run [s] (default 5)")
     parser.add_argument("--vx", type=float, default=0.5, help="commanded forward speed [m/s] (default 0.5)")
     parser.add_argument("--vy", type=float, default=0.0, help="commanded lateral speed [m/s] (default 0)")
     parser.add_argument("--wz", type=float, default=0.0, help="commanded yaw rate [rad/s] (default 0)")
     parser.add_argument("--t-start", type=float, default=0.5, help="rest before the command ramp [s] (default 0.5)")
-    parser.add_argument("--t-ramp", type=_positive(float), default=1.0, help="ramp to the command [s] (default 1)")
+    parser.add_argument("--t-ramp", type=argtypes.positive(float), default=1.0, help="ramp to the command [s] (default 1)")
     parser.add_argument("--gait", choices=gaits.GAIT_NAMES, default="walking_trot", help="gait (default walking_trot)")
-    parser.add_argument("--friction", type=_positive(float), default=1.0,
+    parser.add_argument("--friction", type=argtypes.positive(float), default=1.0,
                         help="ground friction of the runs that do not change it (default 1.0)")
     parser.add_argument("--push-window", type=_pair, default=d.push_window, metavar="T0,T1",
                         help=f"a push starts at a uniform time in [T0, T1] s (default {d.push_window[0]:g},{d.push_window[1]:g})")
-    parser.add_argument("--push-duration", type=_positive(float), default=d.push_duration,
+    parser.add_argument("--push-duration", type=argtypes.positive(float), default=d.push_duration,
                         help=f"push length [s] (default {d.push_duration:g})")
-    parser.add_argument("--step-boxes", type=_positive(int), default=4, help="step boxes of a steps run (default 4)")
+    parser.add_argument("--step-boxes", type=argtypes.positive(int), default=4, help="step boxes of a steps run (default 4)")
     parser.add_argument("--velocity-noise", type=_pair, default=(0.1, 0.1), metavar="LIN,ANG",
                         help="std of a seed's initial base velocity, linear [m/s] and angular [rad/s]; seed 0 starts "
                              "at rest (default 0.1,0.1)")
     parser.add_argument("--window", type=_pair, default=None, metavar="T0,T1",
                         help="time window of the tracking errors [s] (default: the second half of the run)")
     parser.add_argument("--dtype", choices=("float32", "float64"), default="float32", help="JAX dtype (default float32)")
-    parser.add_argument("--chunk", type=_positive(int), default=1024, help="runs simulated at once (default 1024)")
-    parser.add_argument("--max-chunks", type=_positive(int), default=None,
+    parser.add_argument("--chunk", type=argtypes.positive(int), default=1024, help="runs simulated at once (default 1024)")
+    parser.add_argument("--max-chunks", type=argtypes.positive(int), default=None,
                         help="stop after this many chunks (a rerun resumes; default: all)")
     parser.add_argument("--out", default=os.path.join("out", "robustness"),
                         help="output folder: results.csv, config.json, table.md, table.csv, survival.png "

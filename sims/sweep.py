@@ -53,6 +53,7 @@ Public names:
   base_velocities(seeds, ...)       the seeds' initial base velocities.
   batch_params(params, runs, names) the runs' parameters, batched.
   load_results(path)                the finished runs of a results file.
+  check_config, append_rows         the resumable folder's config.json and results rows.
   run_sweep(spec, out_dir, ...)     the sweep, chunk by chunk, resumable.
   plot_results(results, out_dir)    heatmaps and line plots as PNG.
   parse_values(text)                a value list of the command line.
@@ -78,7 +79,7 @@ import numpy as np
 import pandas as pd
 
 from jaxmpc import gait as gaits
-from jaxmpc import joystick, parallel
+from jaxmpc import argtypes, joystick, parallel
 from jaxmpc.params import Params, default_params
 from sims import closed_loop
 
@@ -101,6 +102,8 @@ __all__ = [
     "base_velocities",
     "batch_params",
     "load_results",
+    "check_config",
+    "append_rows",
     "run_sweep",
     "plot_results",
     "parse_values",
@@ -544,7 +547,13 @@ def _config_record(config: SweepConfig, params: Params) -> dict:
     return record
 
 
-def _check_config(out_dir, record):
+def check_config(out_dir, record: dict, what: str = "sweep"):
+    """Write ``record`` (the settings a resumable run shares) as ``out_dir/config.json``, or, when the
+    folder already holds one, check that it is the same.
+
+    Raises:
+      ValueError: naming the settings that differ (``what`` names the thing in the message).
+    """
     path = os.path.join(out_dir, CONFIG_FILE)
     if os.path.exists(path):
         with open(path) as f:
@@ -552,7 +561,7 @@ def _check_config(out_dir, record):
         changed = sorted(k for k in set(old) | set(record) if old.get(k) != record.get(k))
         if changed:
             raise ValueError(
-                f"{out_dir} holds a sweep with other shared settings ({', '.join(changed)} differ): "
+                f"{out_dir} holds a {what} with other shared settings ({', '.join(changed)} differ): "
                 "rerun with the same settings to resume it, or choose another output folder"
             )
     else:
@@ -571,7 +580,9 @@ def _check_header(path, columns):
             )
 
 
-def _append(path, rows: pd.DataFrame, columns):
+def append_rows(path, rows: pd.DataFrame, columns):
+    """Append ``rows`` to the CSV file ``path`` (header first when it is new or empty) and flush them to
+    disk, so an interruption loses nothing already written."""
     new = not os.path.exists(path) or os.path.getsize(path) == 0
     with open(path, "a") as f:
         rows.to_csv(f, header=new, index=False, columns=list(columns))
@@ -634,7 +645,7 @@ def run_sweep(spec: SweepSpec, out_dir, config: SweepConfig = SweepConfig(), chu
     names = [a.name for a in spec.axes]
     columns = ["run_id", *names, *COMMAND_COLUMNS, "seed", *METRICS]
     os.makedirs(out_dir, exist_ok=True)
-    _check_config(out_dir, _config_record(config, params))
+    check_config(out_dir, _config_record(config, params))
     path = os.path.join(out_dir, RESULTS_FILE)
     if os.path.exists(path):
         _drop_partial_line(path)
@@ -677,7 +688,7 @@ def run_sweep(spec: SweepSpec, out_dir, config: SweepConfig = SweepConfig(), chu
             rows = part.copy()
             for k in METRICS:
                 rows[k] = np.asarray(m[k])[: len(part)]
-            _append(path, rows, columns)
+            append_rows(path, rows, columns)
             run_s += time.perf_counter() - t0
             chunks += 1
             computed += len(part)
@@ -865,19 +876,6 @@ def _seeds(text):
     raise argparse.ArgumentTypeError(f"seeds are N (a positive count) or A:B with 0 <= A < B, got {text!r}")
 
 
-def _positive(kind):
-    def parse(text):
-        try:
-            value = kind(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"must be a positive number, got {text!r}")
-        if not value > 0:
-            raise argparse.ArgumentTypeError(f"must be a positive number, got {text!r}")
-        return value
-
-    return parse
-
-
 def add_arguments(parser):
     """Command-line options of ``jaxmpc sweep``."""
     parser.add_argument(
@@ -887,7 +885,7 @@ def add_arguments(parser):
              "whole vector, swing.apex_height, wbc.foot_kp, ...); VALUES is a,b,c or lin:A:B:N or log:A:B:N "
              "(a grid) or uniform:A:B or loguniform:A:B (random, see --samples)",
     )
-    parser.add_argument("--samples", type=_positive(int), default=None,
+    parser.add_argument("--samples", type=argtypes.positive(int), default=None,
                         help="joint draws of the random parameters (needed with uniform:/loguniform:)")
     parser.add_argument("--sample-seed", type=int, default=0, help="seed of the random draws (default 0)")
     parser.add_argument("--vx", type=parse_values, default=[0.5], help="forward speeds [m/s] (values as for --param; default 0.5)")
@@ -898,16 +896,16 @@ def add_arguments(parser):
                              "initial base velocity (default 1)")
     parser.add_argument("--velocity-noise", type=_pair, default=(0.1, 0.1), metavar="LIN,ANG",
                         help="std of a seed's initial base velocity, linear [m/s] and angular [rad/s] (default 0.1,0.1)")
-    parser.add_argument("--duration", type=_positive(float), default=5.0, help="simulated time per run [s] (default 5)")
+    parser.add_argument("--duration", type=argtypes.positive(float), default=5.0, help="simulated time per run [s] (default 5)")
     parser.add_argument("--t-start", type=float, default=0.5, help="rest before the command ramp [s] (default 0.5)")
-    parser.add_argument("--t-ramp", type=_positive(float), default=1.5, help="ramp to the command [s] (default 1.5)")
+    parser.add_argument("--t-ramp", type=argtypes.positive(float), default=1.5, help="ramp to the command [s] (default 1.5)")
     parser.add_argument("--window", type=_pair, default=None, metavar="T0,T1",
                         help="time window of the tracking errors [s] (default: the second half of the run)")
     parser.add_argument("--gait", choices=gaits.GAIT_NAMES, default="walking_trot", help="gait (default walking_trot)")
-    parser.add_argument("--friction", type=_positive(float), default=1.0, help="foot/ground friction (default 1.0)")
+    parser.add_argument("--friction", type=argtypes.positive(float), default=1.0, help="foot/ground friction (default 1.0)")
     parser.add_argument("--dtype", choices=("float32", "float64"), default="float32", help="JAX dtype (default float32)")
-    parser.add_argument("--chunk", type=_positive(int), default=1024, help="runs simulated at once (default 1024)")
-    parser.add_argument("--max-chunks", type=_positive(int), default=None,
+    parser.add_argument("--chunk", type=argtypes.positive(int), default=1024, help="runs simulated at once (default 1024)")
+    parser.add_argument("--max-chunks", type=argtypes.positive(int), default=None,
                         help="stop after this many chunks (a rerun resumes; default: all)")
     parser.add_argument("--out", default="sweep", help="output folder: results.csv, config.json, plots (default ./sweep)")
     parser.add_argument("--format", choices=("csv", "parquet"), default="csv",

@@ -17,7 +17,6 @@ import mujoco
 import numpy as np
 import pinocchio as pin
 import pytest
-from mujoco import mjx
 from rerun.chunk import RrdReader
 
 from jaxmpc import assets, rbd, viz

@@ -23,7 +23,6 @@ import pytest
 
 from jaxmpc import rbd, wbc
 from jaxmpc.params import FOOT_FRAMES, STANDING_JOINTS, WBCParams
-from jaxmpc.qp import status as qp_status
 
 sys.path.insert(0, os.path.dirname(__file__))
 import tsid_reference as ref  # noqa: E402

@@ -28,7 +28,6 @@ For each form it measures, on the same problems and tolerance:
    bandwidth and rate, and how far the measured time per iteration is from it.
 """
 
-import argparse
 import os
 import time
 
@@ -36,7 +35,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxmpc import qp
+from jaxmpc import argtypes, qp
 from jaxmpc.qp import kkt
 
 __all__ = ["SOURCES", "FORMS", "add_arguments", "run", "make_problems", "iteration_floor"]
@@ -50,63 +49,29 @@ H100_TFLOPS = {"float32": 67.0, "float64": 34.0}
 """H100 SXM peak non-tensor-core rates [TFLOP/s]."""
 
 
-def _int_list(text):
-    try:
-        values = [int(x) for x in text.split(",") if x.strip()]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be comma-separated positive integers, got {text!r}")
-    if not values or min(values) < 1:
-        raise argparse.ArgumentTypeError(f"must be comma-separated positive integers, got {text!r}")
-    return values
-
-
-def _names(allowed):
-    def parse(text):
-        names = [x.strip() for x in text.split(",") if x.strip()]
-        bad = [x for x in names if x not in allowed]
-        if not names or bad:
-            raise argparse.ArgumentTypeError(f"choose from {', '.join(allowed)} (comma-separated), got {text!r}")
-        return names
-
-    return parse
-
-
-def _positive(kind):
-    def parse(text):
-        try:
-            value = kind(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"must be a positive number, got {text!r}")
-        if not value > 0:
-            raise argparse.ArgumentTypeError(f"must be a positive number, got {text!r}")
-        return value
-
-    return parse
-
-
 def add_arguments(parser):
     """Command-line options of ``jaxmpc bench qp``."""
     parser.add_argument("--source", choices=SOURCES, default="centroidal", help="problem source (default centroidal)")
     parser.add_argument(
-        "--forms", type=_names(FORMS), default=["staged", "condensed"],
+        "--forms", type=argtypes.names(FORMS), default=["staged", "condensed"],
         help=f"QP forms, comma-separated from {', '.join(FORMS)} (default staged,condensed)",
     )
-    parser.add_argument("--horizon", type=_positive(int), default=16, help="MPC horizon [steps] (default 16)")
-    parser.add_argument("--eps", type=_positive(float), default=1e-3, help="eps_abs = eps_rel of both solvers (default 1e-3)")
-    parser.add_argument("--max-iter", type=_positive(int), default=4000, help="iteration budget, a multiple of 25 (default 4000)")
-    parser.add_argument("--problems", type=_positive(int), default=64, help="distinct problems [count] (default 64)")
+    parser.add_argument("--horizon", type=argtypes.positive(int), default=16, help="MPC horizon [steps] (default 16)")
+    parser.add_argument("--eps", type=argtypes.positive(float), default=1e-3, help="eps_abs = eps_rel of both solvers (default 1e-3)")
+    parser.add_argument("--max-iter", type=argtypes.positive(int), default=4000, help="iteration budget, a multiple of 25 (default 4000)")
+    parser.add_argument("--problems", type=argtypes.positive(int), default=64, help="distinct problems [count] (default 64)")
     parser.add_argument(
-        "--batch-sizes", type=_int_list, default=[1, 16, 256, 4096, 65536],
+        "--batch-sizes", type=argtypes.positive_ints, default=[1, 16, 256, 4096, 65536],
         help="batch sizes of the throughput runs, comma-separated (default 1,16,256,4096,65536)",
     )
     parser.add_argument("--dtype", choices=("float32", "float64"), default="float32", help="throughput dtype (default float32)")
     parser.add_argument("--kkt", choices=qp.settings.KKT_BACKENDS, default=None, help="back-end (default: per form)")
-    parser.add_argument("--repeats", type=_positive(int), default=3, help="timed runs per batch size (default 3)")
-    parser.add_argument("--cpu-problems", type=_positive(int), default=None, help="problems in the CPU comparison (default all)")
+    parser.add_argument("--repeats", type=argtypes.positive(int), default=3, help="timed runs per batch size (default 3)")
+    parser.add_argument("--cpu-problems", type=argtypes.positive(int), default=None, help="problems in the CPU comparison (default all)")
     parser.add_argument("--skip-cpu", action="store_true", help="skip the per-problem CPU comparison")
     parser.add_argument("--skip-throughput", action="store_true", help="skip the batched throughput runs")
-    parser.add_argument("--bandwidth", type=_positive(float), default=H100_BANDWIDTH_GBS, help="memory bandwidth of the floor [GB/s] (default H100 SXM 3350)")
-    parser.add_argument("--tflops", type=_positive(float), default=None, help="peak rate of the floor [TFLOP/s] (default H100 SXM: 67 float32, 34 float64)")
+    parser.add_argument("--bandwidth", type=argtypes.positive(float), default=H100_BANDWIDTH_GBS, help="memory bandwidth of the floor [GB/s] (default H100 SXM 3350)")
+    parser.add_argument("--tflops", type=argtypes.positive(float), default=None, help="peak rate of the floor [TFLOP/s] (default H100 SXM: 67 float32, 34 float64)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the problems (default 0)")
 
 

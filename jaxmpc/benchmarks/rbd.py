@@ -6,7 +6,6 @@ batch size; Pinocchio runs the same states one call at a time from Python on
 one CPU core. Figures are calls (robot states) per second.
 """
 
-import argparse
 import os
 import time
 
@@ -14,7 +13,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxmpc import rbd
+from jaxmpc import argtypes, rbd
 from jaxmpc.params import FOOT_FRAMES
 
 __all__ = ["FUNCTIONS", "add_arguments", "run"]
@@ -23,34 +22,11 @@ FUNCTIONS = ("rnea", "crba", "feet_jacobians")
 DEVICE_CHOICES = ("all", "cpu", "gpu")
 
 
-def _batch_sizes(text):
-    try:
-        sizes = [int(x) for x in text.split(",") if x.strip()]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"batch sizes must be comma-separated positive integers, got {text!r}")
-    if not sizes or min(sizes) < 1:
-        raise argparse.ArgumentTypeError(f"batch sizes must be comma-separated positive integers, got {text!r}")
-    return sizes
-
-
-def _positive(kind):
-    def parse(text):
-        try:
-            value = kind(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"must be a positive number, got {text!r}")
-        if not value > 0:
-            raise argparse.ArgumentTypeError(f"must be a positive number, got {text!r}")
-        return value
-
-    return parse
-
-
 def add_arguments(parser):
     """Command-line options of ``jaxmpc bench rbd``."""
     parser.add_argument(
         "--batch-sizes",
-        type=_batch_sizes,
+        type=argtypes.positive_ints,
         default=[1, 16, 256, 4096, 65536],
         help="comma-separated batch sizes [robot states] (default 1,16,256,4096,65536)",
     )
@@ -65,13 +41,13 @@ def add_arguments(parser):
     )
     parser.add_argument(
         "--min-time",
-        type=_positive(float),
+        type=argtypes.positive(float),
         default=0.5,
         help="time spent measuring each figure [s] (default 0.5)",
     )
     parser.add_argument(
         "--pinocchio-states",
-        type=_positive(int),
+        type=argtypes.positive(int),
         default=2000,
         help="states Pinocchio is timed on [calls] (default 2000)",
     )
