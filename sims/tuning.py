@@ -445,6 +445,13 @@ def _as_lists(tree):
     return jax.tree_util.tree_map(lambda x: np.asarray(x).tolist(), tree)
 
 
+def _fresh(phi):
+    """``phi`` as new, strongly typed arrays on no particular device: every point then has the same jit
+    signature (an update computed from the objective's committed arrays is committed, a start given as
+    ``jnp.asarray(0.1)`` is weakly typed, and either would compile the objective again)."""
+    return {p: jnp.asarray(np.asarray(v)) for p, v in phi.items()}
+
+
 def tune(value_and_grad, phi0: dict, leaves: LeafSpec, optimizer, steps: int, progress: bool = True, callback=None):
     """Run ``optimizer`` (an optax ``GradientTransformation``) for ``steps`` updates from ``phi0``.
 
@@ -471,9 +478,7 @@ def tune(value_and_grad, phi0: dict, leaves: LeafSpec, optimizer, steps: int, pr
 
     if steps < 0:
         raise ValueError(f"steps must be non-negative, got {steps}")
-    # strongly typed from the start: optax's updates are, and a weak-typed first point would compile the
-    # objective a second time
-    phi = {p: jnp.asarray(v, dtype=jnp.asarray(v).dtype) for p, v in phi0.items()}
+    phi = _fresh(phi0)
     opt_state = optimizer.init(phi)
     history = []
     bar = tqdm(total=steps + 1, disable=not progress, desc="tune", unit="eval")
@@ -498,7 +503,7 @@ def tune(value_and_grad, phi0: dict, leaves: LeafSpec, optimizer, steps: int, pr
         bar.update(1)
         if step < steps:
             updates, opt_state = optimizer.update(grad, opt_state, phi)
-            phi = optax.apply_updates(phi, updates)
+            phi = _fresh(optax.apply_updates(phi, updates))
     bar.close()
     return phi, history
 
