@@ -24,7 +24,7 @@ GROUPS = {
     "sparse": dict(n=20, m=30, n_eq=5, density=0.2, one_sided=6, free=2),
 }
 TIGHT = dict(eps_abs=1e-8, eps_rel=1e-8, max_iter=10000, polish=True)
-LOOSE32 = dict(eps_abs=1e-4, eps_rel=1e-4, max_iter=10000)
+F32 = dict(eps_abs=1e-5, eps_rel=1e-5, max_iter=10000)
 
 
 def osqp_solve(P, q, A, l, u, eps=1e-10):
@@ -33,7 +33,7 @@ def osqp_solve(P, q, A, l, u, eps=1e-10):
         sparse.csc_matrix(np.triu(P)), q, sparse.csc_matrix(A), l, u,
         eps_abs=eps, eps_rel=eps, max_iter=200000, polishing=True, verbose=False,
     )
-    return s.solve()
+    return s.solve(raise_error=False)
 
 
 def proxqp_solve(P, q, A, l, u):
@@ -62,7 +62,7 @@ def solver64():
 
 @pytest.fixture(scope="module")
 def solver32():
-    return _batched(LOOSE32)
+    return _batched(F32)
 
 
 @pytest.fixture(scope="module")
