@@ -92,7 +92,7 @@ def osqp_solve(P, q, A, l, u, eps=1e-10):
         polishing=True,
         verbose=False,
     )
-    res = solver.solve()
+    res = solver.solve(raise_error=False)
     assert res.info.status == "solved"
     return res.x
 
