@@ -13,7 +13,7 @@ Public names:
   RUNS                          the mesh axis name.
   runs_mesh(devices)            the one-axis mesh over the local devices.
   padded_size(n, mesh)          the batch size a mesh can split evenly.
-  batched_spec(tree, paths)     which leaves of a pytree carry the run axis.
+  batched_spec(tree, paths, set_path)   which leaves of a pytree carry the run axis.
   place(tree, batched, mesh)    a pytree's arrays put on the mesh (split or replicated).
   over_runs(fn, in_batched, out_batched, mesh)   ``fn`` split over the mesh.
 
@@ -54,18 +54,18 @@ def padded_size(n: int, mesh: Mesh) -> int:
     return -(-int(n) // d) * d
 
 
-def batched_spec(tree, paths, get_set):
+def batched_spec(tree, paths, set_path):
     """A pytree like ``tree`` with ``True`` at the leaves named in ``paths``, ``False`` elsewhere.
 
     Args:
       tree: a pytree (a parameter set).
       paths: names of the leaves that carry the run axis.
-      get_set: ``(tree, path, value) -> tree``, the setter that understands
+      set_path: ``(tree, path, value) -> tree``, the setter that understands
         the names (``sims.sweep``'s dotted paths, for example).
     """
     spec = jax.tree_util.tree_map(lambda _: False, tree)
     for p in paths:
-        spec = get_set(spec, p, True)
+        spec = set_path(spec, p, True)
     return spec
 
 

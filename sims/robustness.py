@@ -465,30 +465,30 @@ def add_arguments(parser):
         "--disturbance", action="append", type=_disturbance, default=None, metavar="KIND=SIZES",
         help="a kind of disturbance and its sizes (repeatable; sizes as a,b,c or lin:A:B:N). Kinds: "
              + "; ".join(f"{k}: {v}" for k, v in dist.KINDS.items()) + f". Default: {defaults}")
-    parser.add_argument("--seeds", type=argtypes.positive(int), default=128,
+    parser.add_argument("--seeds", type=argtypes.positive_int, default=128,
                         help="seeds per size (push time and side, noise, steps; default 128)")
-    parser.add_argument("--duration", type=argtypes.positive(float), default=5.0, help="simulated time per run [s] (default 5)")
+    parser.add_argument("--duration", type=argtypes.positive_float, default=5.0, help="simulated time per run [s] (default 5)")
     parser.add_argument("--vx", type=float, default=0.5, help="commanded forward speed [m/s] (default 0.5)")
     parser.add_argument("--vy", type=float, default=0.0, help="commanded lateral speed [m/s] (default 0)")
     parser.add_argument("--wz", type=float, default=0.0, help="commanded yaw rate [rad/s] (default 0)")
     parser.add_argument("--t-start", type=float, default=0.5, help="rest before the command ramp [s] (default 0.5)")
-    parser.add_argument("--t-ramp", type=argtypes.positive(float), default=1.0, help="ramp to the command [s] (default 1)")
+    parser.add_argument("--t-ramp", type=argtypes.positive_float, default=1.0, help="ramp to the command [s] (default 1)")
     parser.add_argument("--gait", choices=gaits.GAIT_NAMES, default="walking_trot", help="gait (default walking_trot)")
-    parser.add_argument("--friction", type=argtypes.positive(float), default=1.0,
+    parser.add_argument("--friction", type=argtypes.positive_float, default=1.0,
                         help="ground friction of the runs that do not change it (default 1.0)")
     parser.add_argument("--push-window", type=_pair, default=d.push_window, metavar="T0,T1",
                         help=f"a push starts at a uniform time in [T0, T1] s (default {d.push_window[0]:g},{d.push_window[1]:g})")
-    parser.add_argument("--push-duration", type=argtypes.positive(float), default=d.push_duration,
+    parser.add_argument("--push-duration", type=argtypes.positive_float, default=d.push_duration,
                         help=f"push length [s] (default {d.push_duration:g})")
-    parser.add_argument("--step-boxes", type=argtypes.positive(int), default=4, help="step boxes of a steps run (default 4)")
+    parser.add_argument("--step-boxes", type=argtypes.positive_int, default=4, help="step boxes of a steps run (default 4)")
     parser.add_argument("--velocity-noise", type=_pair, default=(0.1, 0.1), metavar="LIN,ANG",
                         help="std of a seed's initial base velocity, linear [m/s] and angular [rad/s]; seed 0 starts "
                              "at rest (default 0.1,0.1)")
     parser.add_argument("--window", type=_pair, default=None, metavar="T0,T1",
                         help="time window of the tracking errors [s] (default: the second half of the run)")
     parser.add_argument("--dtype", choices=("float32", "float64"), default="float32", help="JAX dtype (default float32)")
-    parser.add_argument("--chunk", type=argtypes.positive(int), default=1024, help="runs simulated at once (default 1024)")
-    parser.add_argument("--max-chunks", type=argtypes.positive(int), default=None,
+    parser.add_argument("--chunk", type=argtypes.positive_int, default=1024, help="runs simulated at once (default 1024)")
+    parser.add_argument("--max-chunks", type=argtypes.positive_int, default=None,
                         help="stop after this many chunks (a rerun resumes; default: all)")
     parser.add_argument("--out", default=os.path.join("out", "robustness"),
                         help="output folder: results.csv, config.json, table.md, table.csv, survival.png "

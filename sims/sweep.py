@@ -885,7 +885,7 @@ def add_arguments(parser):
              "whole vector, swing.apex_height, wbc.foot_kp, ...); VALUES is a,b,c or lin:A:B:N or log:A:B:N "
              "(a grid) or uniform:A:B or loguniform:A:B (random, see --samples)",
     )
-    parser.add_argument("--samples", type=argtypes.positive(int), default=None,
+    parser.add_argument("--samples", type=argtypes.positive_int, default=None,
                         help="joint draws of the random parameters (needed with uniform:/loguniform:)")
     parser.add_argument("--sample-seed", type=int, default=0, help="seed of the random draws (default 0)")
     parser.add_argument("--vx", type=parse_values, default=[0.5], help="forward speeds [m/s] (values as for --param; default 0.5)")
@@ -896,16 +896,16 @@ def add_arguments(parser):
                              "initial base velocity (default 1)")
     parser.add_argument("--velocity-noise", type=_pair, default=(0.1, 0.1), metavar="LIN,ANG",
                         help="std of a seed's initial base velocity, linear [m/s] and angular [rad/s] (default 0.1,0.1)")
-    parser.add_argument("--duration", type=argtypes.positive(float), default=5.0, help="simulated time per run [s] (default 5)")
+    parser.add_argument("--duration", type=argtypes.positive_float, default=5.0, help="simulated time per run [s] (default 5)")
     parser.add_argument("--t-start", type=float, default=0.5, help="rest before the command ramp [s] (default 0.5)")
-    parser.add_argument("--t-ramp", type=argtypes.positive(float), default=1.5, help="ramp to the command [s] (default 1.5)")
+    parser.add_argument("--t-ramp", type=argtypes.positive_float, default=1.5, help="ramp to the command [s] (default 1.5)")
     parser.add_argument("--window", type=_pair, default=None, metavar="T0,T1",
                         help="time window of the tracking errors [s] (default: the second half of the run)")
     parser.add_argument("--gait", choices=gaits.GAIT_NAMES, default="walking_trot", help="gait (default walking_trot)")
-    parser.add_argument("--friction", type=argtypes.positive(float), default=1.0, help="foot/ground friction (default 1.0)")
+    parser.add_argument("--friction", type=argtypes.positive_float, default=1.0, help="foot/ground friction (default 1.0)")
     parser.add_argument("--dtype", choices=("float32", "float64"), default="float32", help="JAX dtype (default float32)")
-    parser.add_argument("--chunk", type=argtypes.positive(int), default=1024, help="runs simulated at once (default 1024)")
-    parser.add_argument("--max-chunks", type=argtypes.positive(int), default=None,
+    parser.add_argument("--chunk", type=argtypes.positive_int, default=1024, help="runs simulated at once (default 1024)")
+    parser.add_argument("--max-chunks", type=argtypes.positive_int, default=None,
                         help="stop after this many chunks (a rerun resumes; default: all)")
     parser.add_argument("--out", default="sweep", help="output folder: results.csv, config.json, plots (default ./sweep)")
     parser.add_argument("--format", choices=("csv", "parquet"), default="csv",

@@ -41,13 +41,13 @@ def add_arguments(parser):
     )
     parser.add_argument(
         "--min-time",
-        type=argtypes.positive(float),
+        type=argtypes.positive_float,
         default=0.5,
         help="time spent measuring each figure [s] (default 0.5)",
     )
     parser.add_argument(
         "--pinocchio-states",
-        type=argtypes.positive(int),
+        type=argtypes.positive_int,
         default=2000,
         help="states Pinocchio is timed on [calls] (default 2000)",
     )
