@@ -81,7 +81,7 @@ def build_parser():
     p.add_argument("--cost-durations", type=_floats, default=None,
                    help="rollout durations [s] of the cost part, one compilation each (default: --duration)")
     p.add_argument("--mpc-eps", type=float, default=None,
-                   help="solve the MPC's QP to this eps_abs = eps_rel (default: the controller's, OSQP's 1e-3)")
+                   help="solve the MPC's QP to this eps_abs = eps_rel (default: the controller's, MPCParams.eps)")
     p.add_argument("--out", required=True, help="output folder (results.json, tune_*.csv, plots)")
     return p
 
@@ -258,24 +258,6 @@ def _plot(results, out_dir):
     plt.close(fig)
 
 
-def _tighten_mpc(eps):
-    """Make the controller's MPC calls solve to ``eps``.
-
-    The controller calls ``centroidal.solve(problem, params.mpc, warm)`` with
-    the QP solver's defaults and has no argument for other settings, so this
-    experiment rebinds ``centroidal.solve`` to the same function with
-    ``eps_abs = eps_rel = eps`` (its public overrides) before anything is
-    traced. The implicit QP derivative (:mod:`jaxmpc.qp.diff`) is the
-    derivative of the exact optimum; only a converged solve makes it the
-    derivative of what the closed loop computes.
-    """
-    import functools
-
-    from jaxmpc import centroidal
-
-    centroidal.solve = functools.partial(centroidal.solve, eps_abs=eps, eps_rel=eps)
-
-
 def main(argv=None):
     args = build_parser().parse_args(argv)
     if args.robots < 2 or args.robots % 2:
@@ -285,13 +267,14 @@ def main(argv=None):
     from jaxmpc.params import default_params
     from sims import tuning
 
-    if args.mpc_eps is not None:
-        _tighten_mpc(args.mpc_eps)
-
     dtype = jnp.float32 if args.dtype == "float32" else jnp.float64
     os.makedirs(args.out, exist_ok=True)
     path = os.path.join(args.out, "results.json")
     params = default_params(dtype)
+    if args.mpc_eps is not None:
+        # The implicit QP derivative (jaxmpc.qp.diff) is that of the exact optimum; only a
+        # converged solve makes it the derivative of what the closed loop computes.
+        params = params.replace(mpc=params.mpc.replace(eps=args.mpc_eps))
     leaves = tuning.parse_leaves(PATH, params)
     def make(duration):
         return tuning.make_objective(params, leaves, n_robots=args.robots, duration=duration, start=args.start,

@@ -32,7 +32,7 @@ Public names:
 import jax
 import jax.numpy as jnp
 
-from jaxmpc import centroidal, footsteps, frames, gait as gaits, rbd, reference, swing, wbc
+from jaxmpc import centroidal, footsteps, frames, gait as gaits, qp, rbd, reference, swing, wbc
 from jaxmpc.params import FOOT_FRAMES, Params
 from jaxmpc.pytree import pytree_dataclass
 
@@ -197,7 +197,8 @@ def mpc_update(params: Params, state: ControllerState, measurement: Measurement,
       command: (3,) reference (vx, vy, wz) [m/s, m/s, rad/s], local frame.
 
     Returns:
-      The state with new forces, footholds, prediction and warm start.
+      The state with new forces, footholds, prediction and warm start; the
+      MPC's QP is solved to ``params.mpc.eps``.
     """
     timing = params.timing
     q, v = jnp.asarray(measurement.q), jnp.asarray(measurement.v)
@@ -228,7 +229,8 @@ def mpc_update(params: Params, state: ControllerState, measurement: Measurement,
         timing.dt_mpc,
         rotation=iface.oMl.rotation,
     )
-    result = centroidal.solve(problem, params.mpc, state.solution)
+    settings = qp.Settings(eps_abs=params.mpc.eps, eps_rel=params.mpc.eps)
+    result = centroidal.solve(problem, params.mpc, state.solution, settings=settings)
     next_local = footsteps.next_footholds(plan, iface.feet_local)
     return state.replace(
         solution=centroidal.shift_solution(result.solution, timing.horizon),

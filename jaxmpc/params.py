@@ -31,6 +31,7 @@ __all__ = [
     "default_state_weights",
     "robot_constants",
     "default_params",
+    "with_payload",
 ]
 
 FOOT_FRAMES = ("FL_FOOT", "FR_FOOT", "HL_FOOT", "HR_FOOT")
@@ -110,12 +111,21 @@ class MPCParams:
       force_weight: w_f of eq. 83 (c_f = w_f I_12) [1/N^2].
       mu: friction coefficient of the linearised cone, eqs. 64 and 78.
       f_max: upper bound on each normal force, eq. 65 [N].
+      eps: tolerance ``eps_abs = eps_rel`` of the controller's MPC solve
+        (static), the original's OSQP 1e-5. The state feedback in f_0 is a
+        few tenths of a newton on forces of 10-25 N: at the QP solver's
+        default 1e-3 the ADMM stops before resolving it (25 iterations
+        instead of 75 from a cold start) and the force plan's vertical
+        stiffness falls from 18 N/m (the optimum, four feet in stance) to
+        5 N/m, so that even a robot whose heavier mass the MPC knows sinks
+        by 8 mm/s.
     """
 
     state_weights: jnp.ndarray = dataclasses.field(default_factory=lambda: jnp.asarray(default_state_weights()))
     force_weight: jnp.ndarray = 1e-5
     mu: jnp.ndarray = 0.9
     f_max: jnp.ndarray = 25.0
+    eps: float = static_field(1e-5)
 
 
 @pytree_dataclass
@@ -197,6 +207,20 @@ class RobotConstants:
     q0: jnp.ndarray
 
 
+def _derived_constants(model, q0):
+    """mass, inertia, shoulders and height of :class:`RobotConstants` from a model at the standing pose q0."""
+    from jaxmpc import rbd
+
+    feet = rbd.frame_placement(model, q0, FOOT_FRAMES)[1].T
+    com = rbd.center_of_mass(model, q0)
+    return dict(
+        mass=rbd.total_mass(model),
+        inertia=rbd.centroidal_inertia(model, q0),
+        shoulders=feet.at[2].set(0.0),
+        height=com[2] - feet[2].mean(),
+    )
+
+
 @functools.lru_cache(maxsize=None)
 def _solo12_constants():
     import jax
@@ -206,17 +230,8 @@ def _solo12_constants():
     with jax.enable_x64(True):
         model = rbd.build_model(dtype=jnp.float64)
         q0 = np.concatenate([[0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0], STANDING_JOINTS])
-        feet = np.asarray(rbd.frame_placement(model, jnp.asarray(q0), FOOT_FRAMES)[1]).T
-        com = np.asarray(rbd.center_of_mass(model, jnp.asarray(q0)))
-        shoulders = feet.copy()
-        shoulders[2] = 0.0
-        return dict(
-            mass=float(rbd.total_mass(model)),
-            inertia=np.asarray(rbd.centroidal_inertia(model, jnp.asarray(q0))),
-            shoulders=shoulders,
-            height=float(com[2] - feet[2].mean()),
-            q0=q0,
-        )
+        derived = _derived_constants(model, jnp.asarray(q0))
+        return dict({k: np.asarray(v) for k, v in derived.items()}, q0=q0)
 
 
 def robot_constants(dtype=None):
@@ -263,3 +278,27 @@ def default_params(dtype=None) -> Params:
         model=rbd.build_model(),
     )
     return jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype=dtype), p)
+
+
+def with_payload(params: Params, payload, com_offset=None) -> Params:
+    """The parameters of the robot carrying ``payload`` [kg] at its base's centre of mass,
+    that centre moved by ``com_offset`` (3,) [m, base frame]: the controller told its model error.
+
+    The same change as the simulator's (:func:`sims.disturbances.model_error`) made to the
+    controller's own model: the base's mass and centre of mass in ``params.model`` (the
+    whole-body controller's dynamics, section 10), its rotational inertia about its centre
+    kept; the robot constants that follow from the model are derived again at the standing
+    pose, as for the nominal robot: the MPC's mass m and inertia bI (eqs. 52, 60-63) and the
+    reference height h (eq. 44), whose posture then stays the standing one. The shoulders
+    (foot positions) do not depend on the masses. Pure and traceable: ``vmap`` it over
+    payloads for a batch of robots, each told its own.
+    """
+    dtype = params.model.mass.dtype
+    # The root (the base) is the first body of the model's level order.
+    model = params.model.replace(mass=params.model.mass.at[0].add(jnp.asarray(payload, dtype)))
+    if com_offset is not None:
+        model = model.replace(com=model.com.at[0].add(jnp.asarray(com_offset, dtype)))
+    derived = _derived_constants(model, params.robot.q0.astype(dtype))
+    robot = params.robot.replace(**{k: derived[k].astype(getattr(params.robot, k).dtype)
+                                    for k in ("mass", "inertia", "height")})
+    return params.replace(model=model, robot=robot)

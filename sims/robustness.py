@@ -14,6 +14,13 @@ last run), except that ``steps`` runs need box geoms in the model and run in
 a set-up of their own (a second compilation), so flat-ground runs do not pay
 for the boxes' contacts.
 
+The controller keeps its nominal model unless the experiment's
+``model_error`` is ``known``: then each run's controller is told that run's
+payload and CoM offset (:func:`jaxmpc.params.with_payload`: its model, the
+MPC's mass and inertia and the reference height include them), which
+separates what the controller cannot do from what it is not told. The other
+disturbances stay unknown to it either way.
+
 A run *survives* when it has not fallen (:data:`sims.closed_loop.FALL_HEIGHT`,
 :data:`sims.closed_loop.FALL_TILT`) by the end of the run. After each chunk
 its rows go to ``results.csv`` in the output folder (flushed), so an
@@ -27,6 +34,7 @@ panel per kind) are written from the whole results file.
 Public names:
   DEFAULT_DISTURBANCES      the kinds and sizes of the issue (tracker 13).
   TARGETS                   (kind, size, survival) the issue asks for.
+  MODEL_ERRORS              whether the controller is told the payload and CoM offset.
   Config                    what every run of an experiment shares.
   make_runs(sizes, seeds)   the table of runs.
   initial_velocities(...)   the seeds' initial base velocities.
@@ -50,7 +58,7 @@ import pandas as pd
 
 from jaxmpc import argtypes
 from jaxmpc import gait as gaits
-from jaxmpc.params import default_params
+from jaxmpc.params import default_params, with_payload
 from sims import closed_loop
 from sims import disturbances as dist
 from sims import sweep
@@ -58,6 +66,7 @@ from sims import sweep
 __all__ = [
     "DEFAULT_DISTURBANCES",
     "TARGETS",
+    "MODEL_ERRORS",
     "RESULTS_FILE",
     "CONFIG_FILE",
     "Config",
@@ -89,6 +98,8 @@ TARGETS = (("lateral_push", 0.5, 0.95), ("friction", 0.5, 0.95))
 RESULTS_FILE = "results.csv"
 CONFIG_FILE = "config.json"
 _RUN_COLUMNS = ("run_id", "kind", "size", "seed")
+MODEL_ERRORS = ("unknown", "known")
+"""Values of ``Config.model_error``: whether the controller is told the inertial model error."""
 _TRACE_KEYS = ("t", "q", "v", "velocity", "command", "height", "fallen", "qp_status", "tau_peak", "energy",
                "safety_steps")
 
@@ -110,6 +121,9 @@ class Config:
         (linear [m/s], angular [rad/s]); seed 0 starts at rest.
       window: (t0, t1) [s] of the tracking errors (None: the second half).
       dtype: ``float32`` or ``float64``.
+      model_error: ``unknown`` (the controller keeps the nominal model) or
+        ``known`` (it is told each run's payload and CoM offset; module
+        docstring).
     """
 
     duration: float = 5.0
@@ -123,6 +137,7 @@ class Config:
     velocity_noise: tuple = (0.1, 0.1)
     window: tuple = None
     dtype: str = "float32"
+    model_error: str = "unknown"
 
     def check(self, timing):
         """Raise ``ValueError`` for settings no experiment can run with."""
@@ -145,6 +160,8 @@ class Config:
             raise ValueError(f"window must be (t0, t1) with 0 <= t0 < t1 <= duration = {self.duration}, got {self.window}")
         if self.dtype not in ("float32", "float64"):
             raise ValueError(f"dtype must be float32 or float64, got {self.dtype!r}")
+        if self.model_error not in MODEL_ERRORS:
+            raise ValueError(f"model_error must be one of {', '.join(MODEL_ERRORS)}, got {self.model_error!r}")
         self.settings.check()
 
     def n_mpc_steps(self, timing) -> int:
@@ -158,6 +175,9 @@ class Config:
         out["velocity_noise"] = [float(v) for v in self.velocity_noise]
         out["window"] = None if self.window is None else [float(w) for w in self.window]
         out["settings"] = {k: list(v) if isinstance(v, tuple) else v for k, v in out["settings"].items()}
+        # Folders written before this setting existed are the unknown case: they stay resumable.
+        if self.model_error == "unknown":
+            del out["model_error"]
         return out
 
 
@@ -200,38 +220,45 @@ def initial_velocities(seeds, velocity_noise, dtype=None):
     return jnp.asarray(np.stack(rows), dtype=dtype)
 
 
-@functools.partial(jax.jit, static_argnames=("n_mpc_steps",))
-def simulate_chunk(setup, params, profiles, gait, disturbance, base_velocity, n_mpc_steps: int) -> dict:
+@functools.partial(jax.jit, static_argnames=("n_mpc_steps", "model_error"))
+def simulate_chunk(setup, params, profiles, gait, disturbance, base_velocity, n_mpc_steps: int,
+                   model_error: str = "unknown") -> dict:
     """One chunk: the closed loops of :mod:`sims.closed_loop` under ``disturbance``, started
     with ``base_velocity`` (runs, 6) added to the base's ``qvel``; the trace entries the
-    metrics read plus q, v."""
+    metrics read plus q, v. With ``model_error="known"`` each robot's controller runs on
+    ``params`` with that robot's payload and CoM offset (:func:`jaxmpc.params.with_payload`)."""
     n = base_velocity.shape[0]
-    state = closed_loop.init(setup, params, gait, n, disturbance=disturbance)
+    axes = None
+    if model_error == "known":
+        params = jax.vmap(lambda m, c: with_payload(params, m, c))(disturbance.payload, disturbance.com_offset)
+        axes = 0
+    state = closed_loop.init(setup, params, gait, n, params_axes=axes, disturbance=disturbance)
     data = state.data.replace(qvel=state.data.qvel.at[:, :6].add(base_velocity.astype(state.data.qvel.dtype)))
     observer = jax.vmap(dist.init_observer)(disturbance, jax.vmap(closed_loop.measure)(data))
     state = state.replace(data=data, observer=observer)
-    _, trace = closed_loop.run(setup, params, profiles, state, n_mpc_steps, disturbance=disturbance)
+    _, trace = closed_loop.run(setup, params, profiles, state, n_mpc_steps, params_axes=axes, disturbance=disturbance)
     return {k: trace[k] for k in _TRACE_KEYS}
 
 
 _EXECUTABLES = []
 
 
-def compiled_chunk(setup, params, profiles, gait, disturbance, base_velocity, n_mpc_steps: int):
+def compiled_chunk(setup, params, profiles, gait, disturbance, base_velocity, n_mpc_steps: int,
+                   model_error: str = "unknown"):
     """The compiled :func:`simulate_chunk` for these arguments' shapes, and its compile time [s].
 
-    Compiled once per process for each set-up object and shapes (0 s when
-    it already was): call the executable with ``(setup, params, profiles,
-    gait, disturbance, base_velocity)``.
+    Compiled once per process for each set-up object, shapes and ``model_error``
+    (0 s when it already was): call the executable with ``(setup, params,
+    profiles, gait, disturbance, base_velocity)``.
     """
     leaves, treedef = jax.tree_util.tree_flatten((params, profiles, gait, disturbance, base_velocity))
-    key = (treedef, tuple((np.shape(x), jnp.result_type(x)) for x in leaves), n_mpc_steps)
+    key = (treedef, tuple((np.shape(x), jnp.result_type(x)) for x in leaves), n_mpc_steps, model_error)
     for k, s, exe in _EXECUTABLES:
         if s is setup and k == key:
             return exe, 0.0
     t0 = time.perf_counter()
     exe = simulate_chunk.lower(setup, params, profiles, gait, disturbance, base_velocity,
-                               n_mpc_steps=n_mpc_steps).compile()
+                               n_mpc_steps=n_mpc_steps, model_error=model_error).compile()
     _EXECUTABLES.append((key, setup, exe))
     return exe, time.perf_counter() - t0
 
@@ -321,7 +348,8 @@ def run_experiment(sizes: dict, seeds, out_dir, config: Config = Config(), chunk
                 w = dist.make_disturbances(setup, [{k: s} for k, s in zip(padded.kind, padded["size"])],
                                            padded.seed.tolist(), config.settings, max_delay=max_delay, dtype=dtype)
                 velocity = initial_velocities(padded.seed.tolist(), config.velocity_noise, dtype)
-                executable, seconds = compiled_chunk(setup, params, profiles, gait, w, velocity, n_mpc_steps)
+                executable, seconds = compiled_chunk(setup, params, profiles, gait, w, velocity, n_mpc_steps,
+                                                     config.model_error)
                 compile_s += seconds
                 t0 = time.perf_counter()
                 trace = jax.device_get(executable(setup, params, profiles, gait, w, velocity))
@@ -487,6 +515,10 @@ def add_arguments(parser):
     parser.add_argument("--window", type=_pair, default=None, metavar="T0,T1",
                         help="time window of the tracking errors [s] (default: the second half of the run)")
     parser.add_argument("--dtype", choices=("float32", "float64"), default="float32", help="JAX dtype (default float32)")
+    parser.add_argument("--model-error", choices=MODEL_ERRORS, default="unknown",
+                        help="known: each run's controller is told its payload and CoM offset (its model, the MPC's "
+                             "mass and inertia and the reference height include them); unknown: it keeps the nominal "
+                             "model. Other disturbances stay unknown to it (default unknown)")
     parser.add_argument("--chunk", type=argtypes.positive_int, default=1024, help="runs simulated at once (default 1024)")
     parser.add_argument("--max-chunks", type=argtypes.positive_int, default=None,
                         help="stop after this many chunks (a rerun resumes; default: all)")
@@ -503,7 +535,7 @@ def config_from_args(args) -> Config:
     return Config(duration=args.duration, command=(args.vx, args.vy, args.wz), t_start=args.t_start,
                   t_ramp=args.t_ramp, gait=args.gait, friction=args.friction, settings=settings,
                   step_boxes=args.step_boxes, velocity_noise=tuple(args.velocity_noise), window=None if args.window is None else tuple(args.window),
-                  dtype=args.dtype)
+                  dtype=args.dtype, model_error=args.model_error)
 
 
 def sizes_from_args(args) -> dict:

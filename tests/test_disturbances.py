@@ -22,7 +22,7 @@ from mujoco import mjx
 
 from jaxmpc import controller, frames, rbd
 from jaxmpc import gait as gaits
-from jaxmpc.params import default_params
+from jaxmpc.params import default_params, with_payload
 from sims import closed_loop, robustness, solo12, sweep
 from sims import disturbances as dist
 
@@ -102,6 +102,14 @@ def test_bad_batches_are_refused(setup, flat):
     args = parser.parse_args(["--disturbance", "payload=0,0.5", "--disturbance", "noise=lin:0:2:3"])
     assert robustness.sizes_from_args(args) == {"payload": (0.0, 0.5), "noise": (0.0, 1.0, 2.0)}
     assert robustness.sizes_from_args(parser.parse_args([])) == robustness.DEFAULT_DISTURBANCES
+    with pytest.raises(SystemExit):
+        parser.parse_args(["--model-error", "guessed"])
+    with pytest.raises(ValueError, match="model_error must be one of unknown, known"):
+        robustness.Config(model_error="guessed").check(default_params().timing)
+    known = robustness.config_from_args(parser.parse_args(["--model-error", "known"]))
+    assert known.model_error == "known" and known.record()["model_error"] == "known"
+    assert "model_error" not in robustness.config_from_args(parser.parse_args([])).record(), \
+        "the unknown case records as folders written before the setting existed"
 
 
 def test_draws_follow_the_seed_not_the_kind(setup):
@@ -199,6 +207,35 @@ def test_model_error_and_push_match_c_mujoco(params, setup):
     assert float(nominal.geom_pos[box, 2]) == solo12.STEP_PARKED_Z
 
 
+def test_with_payload_tells_the_controller_the_simulators_model(params, flat):
+    """jaxmpc.params.with_payload is model_error made to the controller's model: total mass, CoM and
+    bias forces (gravity and velocity terms) against MJX's at a tilted, moving state; the reference
+    height is the CoM's at the standing pose; no payload gives the nominal parameters."""
+    w = dist.make_disturbances(flat, [{"payload": 0.7, "com_offset": 0.02}], [11])
+    w1 = jax.tree_util.tree_map(lambda x: x[0], w)
+    told = with_payload(params, w1.payload, w1.com_offset)
+    nominal = with_payload(params, 0.0)
+    for a, b in zip(jax.tree_util.tree_leaves(nominal), jax.tree_util.tree_leaves(params)):
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-15)
+    assert float(told.robot.mass) == pytest.approx(float(params.robot.mass) + 0.7, abs=1e-12)
+
+    forward = jax.jit(lambda w, d: mjx.forward(dist.model_error(flat.mjx_model, w), d))
+    base = dist.base_body(flat.mjx_model)
+    quat = jnp.array([0.1, -0.05, 0.2, 1.0]) / jnp.linalg.norm(jnp.array([0.1, -0.05, 0.2, 1.0]))
+    q = jnp.asarray(params.robot.q0).at[:3].set(jnp.array([0.1, -0.2, 0.25])).at[3:7].set(quat)
+    v = jnp.linspace(-1.0, 1.0, 18)
+    for q, v in ((q, v), (jnp.asarray(params.robot.q0), jnp.zeros(18))):
+        qpos, qvel = rbd.to_mujoco(q, v)
+        md = forward(w1, flat.data.replace(qpos=qpos, qvel=qvel))
+        np.testing.assert_allclose(md.subtree_com[base], rbd.center_of_mass(told.model, q), atol=1e-12)
+        rot = frames.quaternion_to_rotation(q[3:7])
+        # MuJoCo's zero acceleration in jaxmpc's coordinates: d/dt (R^T v_world) = -w x v_base.
+        bias = rbd.rnea(told.model, q, v, jnp.zeros(18).at[:3].set(-jnp.cross(v[3:6], v[:3])))
+        np.testing.assert_allclose(md.qfrc_bias, bias.at[:3].set(rot @ bias[:3]), atol=1e-10)
+    feet = np.asarray(md.site_xpos)[:, 2]
+    assert float(told.robot.height) == pytest.approx(float(md.subtree_com[base, 2]) - feet.mean(), abs=1e-12)
+
+
 # ---------------------------------------------------------------- measurement
 
 
@@ -271,12 +308,12 @@ def loop_inputs(params):
     return gait, profiles, CONFIG.n_mpc_steps(params.timing)
 
 
-def _simulate(setup, params, loop_inputs, specs):
+def _simulate(setup, params, loop_inputs, specs, model_error="unknown"):
     gait, profiles, n = loop_inputs
     seeds = [SEED] * len(specs)
     w = dist.make_disturbances(setup, specs, seeds, CONFIG.settings, dtype=jnp.float64)
     velocity = robustness.initial_velocities(seeds, CONFIG.velocity_noise, jnp.float64)
-    exe, _ = robustness.compiled_chunk(setup, params, profiles, gait, w, velocity, n)
+    exe, _ = robustness.compiled_chunk(setup, params, profiles, gait, w, velocity, n, model_error)
     return w, jax.device_get(exe(setup, params, profiles, gait, w, velocity))
 
 
@@ -307,6 +344,20 @@ def test_the_push_acts_in_its_window_and_direction(batches):
     soon = np.nonzero(t > push + 0.1)[0][0]
     side = math.sin(float(w.push_direction[1]))
     assert (trace["q"][1, soon, 1] - trace["q"][0, soon, 1]) * side > 0.02
+
+
+def test_a_payload_told_to_the_controller_is_carried(setup, params, loop_inputs):
+    """1 kg (40 % of the robot) sinks the base when the controller keeps its nominal model (the
+    MPC's height feedback is too soft for the missing weight) and not when it is told; a robot
+    told nothing (0 kg) runs as in the unknown case."""
+    specs = [{"payload": 1.0}, {"payload": 0.0}, MILD]
+    _, unknown = _simulate(setup, params, loop_inputs, specs)
+    _, known = _simulate(setup, params, loop_inputs, specs, model_error="known")
+    error = {k: closed_loop.metrics(t, float(params.robot.height), CONFIG.window)["height_error"]
+             for k, t in (("unknown", unknown), ("known", known))}
+    assert error["unknown"][0] > 0.03 and error["known"][0] < 0.01, error
+    for key in ("q", "v", "tau_peak"):
+        np.testing.assert_allclose(known[key][1:], unknown[key][1:], atol=1e-8, err_msg=key)
 
 
 def test_experiment_rows_table_and_plot(batches, setup, params, tmp_path):

@@ -240,9 +240,12 @@ def converged_mpc():
     The QP's implicit derivative (jaxmpc.qp.diff) is that of the exact
     optimum; at the solver's default eps 1e-3 the MPC's forces are about 1 %
     from it (jaxmpc.centroidal.solve) and the closed loop's derivative differs
-    from it by 50 % or more. The controller has no argument for the MPC's
-    solver settings, so ``centroidal.solve`` is rebound to itself with its
-    public ``eps_abs``/``eps_rel`` overrides while this module traces and runs.
+    from it by 50 % or more, and at the controller's 1e-5
+    (``MPCParams.eps``) they are still 0.5 % from it. The command-line run
+    makes its own parameters, so rather than ``MPCParams.eps``
+    ``centroidal.solve`` is rebound to itself with its public
+    ``eps_abs``/``eps_rel`` overrides (which replace the controller's
+    settings) while this module traces and runs.
     """
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(centroidal, "solve", functools.partial(centroidal.solve, eps_abs=MPC_EPS, eps_rel=MPC_EPS))
