@@ -61,6 +61,8 @@ def _walk_arguments(p):
         help=f"velocity profile: {', '.join(joystick.PROFILES)} (default forward: ramp to 0.5 m/s)",
     )
     p.add_argument("--friction", type=argtypes.positive_float, default=1.0, help="foot/ground friction coefficient (default 1.0)")
+    p.add_argument("--simulator", choices=("mjx", "mujoco"), default="mjx",
+                   help="mjx (batched) or mujoco (CPU MuJoCo, one robot: --robots 1) (default mjx)")
     p.add_argument("--plot", metavar="PATH", default="out/walk_velocity.png",
                    help="velocity-tracking plot (PNG) (default out/walk_velocity.png; '' for none)")
     p.add_argument("--rrd", metavar="PATH", help="also write a rerun recording of the first robots (at most 4)")
@@ -153,6 +155,7 @@ def _walk(args):
         profile=args.profile,
         friction=args.friction,
         progress=not args.no_progress,
+        simulator=args.simulator,
     )
     figures = dict(gait=args.gait, profile=args.profile, **_summary(result))
     print(f"gait {args.gait}, profile {args.profile} (errors: mean over robots of the mean absolute error "

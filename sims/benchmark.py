@@ -11,6 +11,11 @@ Throughput is robot control steps per second (robots x 1 ms steps / wall
 second, after compilation); their ratio is the controller's overhead. Each
 batch size's figures are appended to ``--out`` (JSON lines) as soon as they
 are measured.
+
+With ``--cpu-mujoco`` it also times one robot the way a single robot runs
+(:mod:`sims.mujoco_cpu`): CPU MuJoCo's C physics stepped from Python with the
+controller compiled for the CPU between steps, against CPU MuJoCo under the
+same joint PD (computed in NumPy).
 """
 
 import json
@@ -28,7 +33,7 @@ from sims import closed_loop
 from sims import rollout as ro
 from sims import solo12
 
-__all__ = ["add_arguments", "run", "measure"]
+__all__ = ["add_arguments", "run", "measure", "measure_cpu_mujoco"]
 
 
 def add_arguments(parser):
@@ -40,6 +45,8 @@ def add_arguments(parser):
     parser.add_argument("--repeats", type=int, default=2, help="timed calls per measurement (default 2)")
     parser.add_argument("--dtype", choices=("float32", "float64"), default="float32",
                         help="floating dtype (default float32)")
+    parser.add_argument("--cpu-mujoco", action="store_true",
+                        help="also time one robot on CPU MuJoCo with the controller on the CPU")
     parser.add_argument("--out", metavar="PATH", default="out/bench_rollout.jsonl",
                         help="JSON-lines file the figures are appended to (default out/bench_rollout.jsonl)")
 
@@ -108,6 +115,54 @@ def measure(batch: int, seconds: float, repeats: int, dtype) -> dict:
     )
 
 
+def measure_cpu_mujoco(seconds: float, dtype) -> dict:
+    """One robot on CPU MuJoCo: the controller (compiled for the CPU device)
+    against the joint PD, each stepping MuJoCo's C physics from Python.
+
+    Returns:
+      dict with ``closed_loop_steps_per_s``, ``physics_steps_per_s``,
+      ``ratio``, ``real_time_factor`` and ``closed_loop_compile_s``.
+    """
+    import mujoco
+
+    from sims import mujoco_cpu
+
+    with jax.default_device(jax.devices("cpu")[0]):
+        params = default_params(dtype=dtype)
+        timing = params.timing
+        loop = mujoco_cpu.make_loop(params, gaits.library_gait("walking_trot", timing))
+        _, t = mujoco_cpu.run(loop, joystick.constant(0.5, 0.0, 0.0), seconds)
+    n_steps = int(round(seconds / timing.dt_mpc)) * timing.k_mpc
+    model = loop.model
+    data = mujoco.MjData(model)
+    data.qpos[:] = model.key_qpos[0]
+    pd = JointPDParams()
+    q_ref = np.asarray(STANDING_JOINTS)
+    t0 = time.perf_counter()
+    for _ in range(n_steps):
+        tau = float(pd.kp) * (q_ref - data.qpos[7:]) - float(pd.kd) * data.qvel[6:]
+        data.ctrl[:] = np.clip(tau, -solo12.TORQUE_LIMIT, solo12.TORQUE_LIMIT)
+        mujoco.mj_step(model, data)
+    bare_rate = n_steps / (time.perf_counter() - t0)
+    loop_rate = n_steps / t["wall_seconds"]
+    return dict(
+        batch=1,
+        simulator="cpu-mujoco",
+        closed_loop_steps_per_s=loop_rate,
+        physics_steps_per_s=bare_rate,
+        ratio=loop_rate / bare_rate,
+        real_time_factor=loop_rate * timing.dt,
+        closed_loop_compile_s=t["compile_seconds"],
+        device="cpu",
+        dtype=str(np.dtype(dtype)),
+    )
+
+
+def _print_row(label, row, batch):
+    print(f"{label:>11} {row['closed_loop_steps_per_s']:>22.0f} {row['physics_steps_per_s']:>22.0f} "
+          f"{row['ratio']:>6.3f} {row['real_time_factor'] / batch:>9.3f}", flush=True)
+
+
 def run(args) -> dict:
     """Measure every batch size of ``args``, print a table, append to ``args.out``."""
     if any(b < 1 for b in args.batch):
@@ -118,12 +173,14 @@ def run(args) -> dict:
     if args.out:
         os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
     rows = []
-    print(f"{'batch':>7} {'closed loop [steps/s]':>22} {'bare MJX [steps/s]':>19} {'ratio':>6} {'RTF/robot':>9}")
-    for batch in args.batch:
-        row = measure(batch, args.seconds, args.repeats, dtype)
+    print(f"{'batch':>11} {'closed loop [steps/s]':>22} {'bare physics [steps/s]':>22} {'ratio':>6} {'RTF/robot':>9}")
+    jobs = [(str(b), lambda b=b: measure(b, args.seconds, args.repeats, dtype), b) for b in args.batch]
+    if args.cpu_mujoco:
+        jobs.append(("1 (CPU MJ)", lambda: measure_cpu_mujoco(args.seconds, dtype), 1))
+    for label, job, batch in jobs:
+        row = job()
         rows.append(row)
-        print(f"{batch:>7} {row['closed_loop_steps_per_s']:>22.0f} {row['physics_steps_per_s']:>19.0f} "
-              f"{row['ratio']:>6.3f} {row['real_time_factor'] / batch:>9.3f}", flush=True)
+        _print_row(label, row, batch)
         if args.out:
             with open(args.out, "a") as f:
                 f.write(json.dumps(row) + "\n")

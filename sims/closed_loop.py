@@ -31,7 +31,7 @@ import numpy as np
 from mujoco import mjx
 
 from jaxmpc import centroidal, controller, frames, gait as gaits, joystick, rbd
-from jaxmpc.params import Params
+from jaxmpc.params import FOOT_FRAMES, Params
 from jaxmpc.pytree import pytree_dataclass, static_field
 from sims import disturbances as dist
 from sims import rollout as ro
@@ -247,7 +247,8 @@ def run(setup: Setup, params: Params, profiles: joystick.Profile, state: LoopSta
                 mpc_prediction=last.prediction_world,
                 qp_iterations=last.mpc_iterations,
                 qp_status=last.mpc_status,
-                height=rbd.center_of_mass(p.model, meas.q)[2] - jnp.min(last.feet[:, 2]),
+                height=rbd.center_of_mass(p.model, meas.q)[2]
+                - jnp.min(rbd.frame_placement(p.model, meas.q, FOOT_FRAMES)[1][:, 2]),
                 fallen=fallen,
                 **acc,
             )

@@ -4,7 +4,8 @@ Public functions:
   standing(n_robots, duration, ...)   N robots hold the standing pose on MJX
                                       under a joint PD.
   walk(n_robots, duration, gait, profile, ...)
-                                      N robots walk under the controller.
+                                      N robots walk under the controller
+                                      (MJX, or one robot on CPU MuJoCo).
 """
 
 import functools
@@ -18,11 +19,14 @@ import tqdm
 from jaxmpc import gait as gaits
 from jaxmpc import joystick
 from jaxmpc.params import STANDING_JOINTS, JointPDParams, Params, default_params
-from sims import closed_loop
+from sims import closed_loop, mujoco_cpu
 from sims import rollout as ro
 from sims import solo12
 
-__all__ = ["standing", "walk"]
+__all__ = ["SIMULATORS", "standing", "walk"]
+
+SIMULATORS = ("mjx", "mujoco")
+"""Simulators of :func:`walk`: batched MJX, or CPU MuJoCo for one robot."""
 
 
 def standing(n_robots: int = 8, duration: float = 2.0, friction: float = 1.0, pd: JointPDParams = None) -> dict:
@@ -84,6 +88,22 @@ def standing(n_robots: int = 8, duration: float = 2.0, friction: float = 1.0, pd
     )
 
 
+def _walk_mujoco(params, profile, duration, gait, friction, progress):
+    t0 = time.perf_counter()
+    loop = mujoco_cpu.make_loop(params, gaits.library_gait(gait, params.timing), friction=friction)
+    trace, timing = mujoco_cpu.run(loop, profile, duration, progress=progress)
+    sim_seconds = trace["t"].shape[0] * params.timing.dt_mpc
+    return dict(
+        trace=trace,
+        metrics=closed_loop.metrics(trace, params.robot.height),
+        robots=1,
+        sim_seconds=sim_seconds,
+        compile_seconds=time.perf_counter() - t0 - timing["wall_seconds"],
+        wall_seconds=timing["wall_seconds"],
+        real_time_factor=sim_seconds / timing["wall_seconds"],
+    )
+
+
 @functools.lru_cache(maxsize=8)
 def _walker(n_robots: int, n_seg: int, gait: str, friction: float, timing):
     """The set-up and jitted functions of :func:`walk`, shared by calls of the same shapes."""
@@ -104,13 +124,16 @@ def walk(
     profiles: joystick.Profile = None,
     segment: float = 1.0,
     progress: bool = True,
+    simulator: str = "mjx",
 ) -> dict:
-    """N Solo12 robots walk on MJX under the reactive-walking controller.
+    """N Solo12 robots walk on MJX (or one on CPU MuJoCo) under the reactive-walking controller.
 
-    The rollout runs in segments of ``segment`` simulated seconds through one
-    compiled function (shared by later calls with the same batch, gait,
-    friction and dtype), with a progress bar over them; the last segment is
-    run whole and cut.
+    On MJX the rollout runs in segments of ``segment`` simulated seconds
+    through one compiled function (shared by later calls with the same batch,
+    gait, friction and dtype), with a progress bar over them; the last
+    segment is run whole and cut. On CPU MuJoCo (:mod:`sims.mujoco_cpu`) one
+    robot is stepped by MuJoCo's C physics with the controller called between
+    steps.
 
     Args:
       n_robots: batch size.
@@ -121,8 +144,9 @@ def walk(
       params: controller parameters (default: :func:`jaxmpc.params.default_params`).
       profiles: one profile per robot (leading axis ``n_robots``), instead of
         ``profile``.
-      segment: simulated seconds per compiled call [s].
+      segment: simulated seconds per compiled call [s] (MJX).
       progress: show a progress bar.
+      simulator: ``"mjx"`` or ``"mujoco"`` (CPU MuJoCo, one robot).
 
     Returns:
       dict with ``trace`` (NumPy, :func:`sims.closed_loop.run`'s keys),
@@ -140,12 +164,18 @@ def walk(
         raise ValueError(f"segment must be positive [s], got {segment}")
     if gait not in gaits.GAIT_NAMES:
         raise ValueError(f"unknown gait {gait!r}; choose one of {', '.join(gaits.GAIT_NAMES)}")
+    if simulator not in SIMULATORS:
+        raise ValueError(f"unknown simulator {simulator!r}; choose one of {', '.join(SIMULATORS)}")
+    if simulator == "mujoco" and n_robots != 1:
+        raise ValueError(f"the CPU MuJoCo simulator runs one robot; got n_robots = {n_robots} (use mjx for batches)")
     params = default_params() if params is None else params
     if profiles is None:
         profiles = ro.stack(joystick.make_profile(profile), n_robots)
     elif jax.tree_util.tree_leaves(profiles)[0].shape[0] != n_robots:
         raise ValueError(f"profiles must have a leading axis of n_robots = {n_robots}")
     timing = params.timing
+    if simulator == "mujoco":
+        return _walk_mujoco(params, jax.tree_util.tree_map(lambda x: x[0], profiles), duration, gait, friction, progress)
     n_total = max(1, int(round(duration / timing.dt_mpc)))
     n_seg = max(1, int(round(segment / timing.dt_mpc)))
     t0 = time.perf_counter()

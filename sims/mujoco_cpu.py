@@ -1,0 +1,185 @@
+"""One robot on CPU MuJoCo under the controller, one control step at a time.
+
+The physics is MuJoCo's C library (``mujoco.mj_step``) on the model of
+:mod:`sims.solo12`; between two physics steps the controller's pure
+:func:`jaxmpc.controller.controller_step` (compiled once, for one robot) reads
+the state from ``MjData`` and writes the torques to ``data.ctrl``. This is how
+the controller drives a simulator it does not know -- or a robot: a Python
+loop that measures, calls the controller, applies the torques. Without
+``vmap`` the MPC branch of ``controller_step`` runs only on the steps that need
+it, so one robot costs what the controller computes and nothing more.
+
+What is recorded matches :func:`sims.closed_loop.run`'s trace (one row per MPC
+step, a leading robot axis of one), so :func:`sims.closed_loop.metrics`
+applies to both.
+
+Public names:
+  Loop                             the compiled controller step and its model.
+  make_loop(params, gait, ...)     build and compile it.
+  run(loop, profile, duration)     simulate from the standing start.
+"""
+
+import dataclasses
+import time
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import tqdm
+
+from jaxmpc import controller, joystick, rbd
+from jaxmpc import gait as gaits
+from jaxmpc.params import FOOT_FRAMES, Params
+from sims import closed_loop, solo12
+
+__all__ = ["Loop", "make_loop", "run"]
+
+
+@dataclasses.dataclass(frozen=True)
+class Loop:
+    """What :func:`run` needs: the model, the parameters and the jitted functions.
+
+    Attributes:
+      model: the ``mujoco.MjModel`` (physics step = the control period).
+      params: the controller parameters.
+      gait: the gait followed from the start.
+      step: ``step(profile, state, acc, qpos, qvel) -> (tau, state, acc,
+        row)``, one control step, jitted for one robot with ``params`` built
+        in (fewer arguments to hand over at every step).
+      observe: ``observe(qpos, qvel) -> row``, what is recorded of the state
+        at the end of an MPC step, jitted likewise.
+    """
+
+    model: mujoco.MjModel
+    params: Params
+    gait: gaits.Gait
+    step: object
+    observe: object
+
+
+def _zero_acc(dtype):
+    zero = jnp.zeros((), dtype)
+    return dict(velocity=jnp.zeros(3, dtype), tau_peak=zero, energy=zero, safety_steps=jnp.zeros((), jnp.int32))
+
+
+def _measurement(params, qpos, qvel):
+    dtype = params.robot.mass.dtype
+    q, v = rbd.from_mujoco(jnp.asarray(qpos).astype(dtype), jnp.asarray(qvel).astype(dtype))
+    return controller.Measurement(q=q, v=v)
+
+
+def _make_step(params, timestep: float):
+    timing = params.timing
+    k_mpc = timing.k_mpc
+
+    def step(profile, state, acc, qpos, qvel):
+        meas = _measurement(params, qpos, qvel)
+        q, v = meas.q, meas.v
+        # The command is held over each MPC step, as in sims.closed_loop.run.
+        cmd = joystick.command(profile, (state.tick // k_mpc) * timing.dt_mpc).astype(q.dtype)
+        tau, state, diag = controller.controller_step(params, state, meas, cmd)
+        acc = dict(
+            velocity=acc["velocity"] + closed_loop._local_velocity(q, v) / k_mpc,
+            tau_peak=jnp.maximum(acc["tau_peak"], jnp.max(jnp.abs(tau))),
+            energy=acc["energy"] + jnp.sum(jnp.abs(tau * v[6:])) * timestep,
+            safety_steps=acc["safety_steps"] + diag.safety.astype(jnp.int32),
+        )
+        row = dict(
+            command=cmd, tau=tau, feet=diag.feet, contact=diag.contacts, forces=diag.forces,
+            footsteps=diag.footholds, swing_target=diag.swing_target, mpc_prediction=diag.prediction_world,
+            qp_iterations=diag.mpc_iterations, qp_status=diag.mpc_status,
+        )
+        return tau, state, acc, row
+
+    return jax.jit(step)
+
+
+def _make_observe(params):
+    return jax.jit(lambda qpos, qvel: _observe(params, qpos, qvel))
+
+
+def _observe(params, qpos, qvel):
+    meas = _measurement(params, qpos, qvel)
+    _, feet = rbd.frame_placement(params.model, meas.q, FOOT_FRAMES)
+    height = rbd.center_of_mass(params.model, meas.q)[2] - jnp.min(feet[:, 2])
+    return dict(q=meas.q, v=meas.v, height=height, fallen=closed_loop._fallen(meas.q))
+
+
+def make_loop(params: Params, gait: gaits.Gait, friction: float = 1.0, **model_kwargs) -> Loop:
+    """The CPU MuJoCo model and the controller step for one robot.
+
+    Args:
+      params: controller parameters (one robot; ``timing.dt`` is the physics
+        step).
+      gait: the gait to follow (one robot's :class:`jaxmpc.gait.Gait`).
+      friction: foot/ground friction coefficient.
+      **model_kwargs: more :func:`sims.solo12.build_model` arguments.
+
+    Raises:
+      ValueError: if ``gait`` is batched.
+    """
+    if gait.durations.ndim != 1:
+        raise ValueError(f"make_loop drives one robot: pass one gait, not a batch of shape {gait.durations.shape}")
+    model = solo12.build_model(friction=friction, timestep=params.timing.dt, **model_kwargs)
+    return Loop(model=model, params=params, gait=gait, step=_make_step(params, model.opt.timestep),
+                observe=_make_observe(params))
+
+
+def run(loop: Loop, profile: joystick.Profile, duration: float, qvel0=None, progress: bool = False) -> tuple:
+    """Simulate the robot from the ``standing`` keyframe for ``duration`` seconds.
+
+    Args:
+      loop: from :func:`make_loop`.
+      profile: the velocity command (:mod:`jaxmpc.joystick`), one robot's.
+      duration: simulated time [s], rounded to whole MPC steps.
+      qvel0: initial velocity in MuJoCo's convention, shape (nv,) (default zero).
+      progress: show a progress bar over simulated time.
+
+    Returns:
+      ``(trace, timing)``: ``trace`` holds the keys of
+      :func:`sims.closed_loop.run`'s trace, with the same meaning, as NumPy
+      arrays with leading axes (1 robot, MPC steps); ``timing`` is a dict of
+      ``compile_seconds`` (the first call, zero when already compiled for this
+      profile's shape) and ``wall_seconds`` (the loop itself).
+
+    Raises:
+      ValueError: if ``duration`` is shorter than one MPC step or ``qvel0``
+        has the wrong shape.
+    """
+    params = loop.params
+    timing = params.timing
+    n_mpc = int(round(duration / timing.dt_mpc))
+    if not duration > 0 or n_mpc < 1:
+        raise ValueError(f"duration must be at least one MPC step ({timing.dt_mpc} s), got {duration}")
+    model = loop.model
+    data = mujoco.MjData(model)
+    data.qpos[:] = model.key_qpos[0]
+    if qvel0 is not None:
+        qvel0 = np.asarray(qvel0, float)
+        if qvel0.shape != (model.nv,):
+            raise ValueError(f"qvel0 must have shape ({model.nv},), got {qvel0.shape}")
+        data.qvel[:] = qvel0
+    mujoco.mj_forward(model, data)
+    dtype = params.robot.mass.dtype
+    state = controller.init_state(params, _measurement(params, data.qpos, data.qvel), loop.gait)
+    t0 = time.perf_counter()
+    jax.block_until_ready(loop.step(profile, state, _zero_acc(dtype), data.qpos, data.qvel))
+    jax.block_until_ready(loop.observe(data.qpos, data.qvel))
+    compile_s = time.perf_counter() - t0
+    rows = []
+    fallen = False
+    t0 = time.perf_counter()
+    for _ in tqdm.trange(n_mpc, unit="MPC step", disable=not progress, leave=False):
+        acc = _zero_acc(dtype)
+        for _ in range(timing.k_mpc):
+            tau, state, acc, row = loop.step(profile, state, acc, data.qpos, data.qvel)
+            data.ctrl[:] = np.asarray(tau)
+            mujoco.mj_step(model, data)
+        seen = loop.observe(data.qpos, data.qvel)
+        fallen = fallen or bool(seen["fallen"])
+        rows.append({**row, **acc, **seen, "fallen": fallen})
+    wall = time.perf_counter() - t0
+    trace = {k: np.stack([np.asarray(r[k]) for r in rows])[None] for k in rows[0]}
+    trace["t"] = (np.arange(1, n_mpc + 1) * timing.dt_mpc).astype(np.dtype(dtype))
+    return trace, dict(compile_seconds=compile_s, wall_seconds=wall)

@@ -1,0 +1,94 @@
+"""One robot on CPU MuJoCo (sims.mujoco_cpu) against the batched MJX closed loop, and its benchmark row."""
+
+import argparse
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxmpc import gait as gaits
+from jaxmpc import joystick
+from jaxmpc.params import default_params
+from sims import benchmark, closed_loop, mujoco_cpu
+from sims import rollout as ro
+
+DURATION = 1.0
+
+
+@pytest.fixture(scope="module")
+def walk():
+    """The same walk (ramp to 0.5 m/s) on CPU MuJoCo and on MJX, float64."""
+    params = default_params(jnp.float64)
+    g = gaits.library_gait("walking_trot", params.timing)
+    profile = joystick.ramp((0.5, 0.0, 0.0), 0.5, 0.2)
+    loop = mujoco_cpu.make_loop(params, g)
+    cpu, timing = mujoco_cpu.run(loop, profile, DURATION)
+    n_mpc = int(round(DURATION / params.timing.dt_mpc))
+    setup = closed_loop.make_setup(params)
+    _, mjx_trace = jax.jit(lambda p: closed_loop.simulate(setup, p, ro.stack(profile, 1), g, n_mpc))(params)
+    return params, loop, cpu, timing, jax.tree_util.tree_map(np.asarray, mjx_trace)
+
+
+def test_cpu_mujoco_follows_mjx(walk):
+    """MuJoCo's C physics and MJX integrate the same model: one second of walking under the
+    controller gives the same states to rounding (both float64)."""
+    _, _, cpu, _, mjx_trace = walk
+    assert set(cpu) == set(mjx_trace)
+    for key in mjx_trace:
+        assert cpu[key].shape == mjx_trace[key].shape, key
+    np.testing.assert_allclose(cpu["q"], mjx_trace["q"], atol=1e-9)
+    np.testing.assert_allclose(cpu["v"], mjx_trace["v"], atol=1e-7)
+    np.testing.assert_allclose(cpu["tau"], mjx_trace["tau"], atol=1e-6)
+    np.testing.assert_allclose(cpu["velocity"], mjx_trace["velocity"], atol=1e-7)
+    np.testing.assert_allclose(cpu["feet"], mjx_trace["feet"], atol=1e-9)
+    np.testing.assert_allclose(cpu["forces"], mjx_trace["forces"], atol=1e-5)
+    np.testing.assert_array_equal(cpu["qp_status"], mjx_trace["qp_status"])
+    np.testing.assert_allclose(cpu["t"], mjx_trace["t"])
+
+
+def test_cpu_mujoco_metrics_and_limits(walk):
+    params, _, cpu, timing, mjx_trace = walk
+    m = closed_loop.metrics(cpu, params.robot.height, window=(0.5, DURATION))
+    ref = closed_loop.metrics(mjx_trace, params.robot.height, window=(0.5, DURATION))
+    for key in ("vx_error", "height_error", "tau_peak", "energy"):
+        np.testing.assert_allclose(m[key], ref[key], rtol=1e-6, atol=1e-9)
+    assert not m["fallen"][0] and m["qp_failures"][0] == 0
+    assert m["tau_peak"][0] <= params.wbc.torque_limit + 1e-9
+    assert timing["wall_seconds"] > 0 and timing["compile_seconds"] >= 0
+
+
+def test_cpu_mujoco_rejects_bad_input(walk):
+    params, loop, _, _, _ = walk
+    profile = joystick.constant(0.0, 0.0, 0.0)
+    with pytest.raises(ValueError, match="at least one MPC step"):
+        mujoco_cpu.run(loop, profile, 0.001)
+    with pytest.raises(ValueError, match="qvel0 must have shape"):
+        mujoco_cpu.run(loop, profile, 0.02, qvel0=np.zeros(3))
+    batched = gaits.gait_library(params.timing)
+    with pytest.raises(ValueError, match="one robot"):
+        mujoco_cpu.make_loop(params, batched)
+
+
+def test_walk_on_cpu_mujoco(capsys):
+    from jaxmpc import cli
+
+    assert cli.main(["walk", "--simulator", "mujoco", "--robots", "1", "--duration", "0.2", "--plot", "",
+                     "--no-progress"]) == 0
+    out = capsys.readouterr().out
+    assert "real-time factor" in out and "falls                  0" in out
+    assert cli.main(["walk", "--simulator", "mujoco", "--robots", "2", "--duration", "0.2", "--plot", ""]) == 2
+    assert "runs one robot" in capsys.readouterr().err
+
+
+def test_benchmark_cpu_mujoco_row():
+    row = benchmark.measure_cpu_mujoco(0.04, jnp.float32)
+    assert row["simulator"] == "cpu-mujoco" and row["batch"] == 1
+    assert row["closed_loop_steps_per_s"] > 0 and row["physics_steps_per_s"] > row["closed_loop_steps_per_s"]
+    assert row["real_time_factor"] == pytest.approx(row["closed_loop_steps_per_s"] * 1e-3)
+
+
+def test_benchmark_rejects_bad_sizes():
+    args = argparse.Namespace(batch=[0], seconds=0.1, repeats=1, dtype="float32", out=None, cpu_mujoco=False)
+    with pytest.raises(ValueError, match="batch sizes must be positive"):
+        benchmark.run(args)
