@@ -45,8 +45,11 @@ class Loop:
       params: the controller parameters.
       gait: the gait followed from the start.
       step: ``step(profile, state, acc, qpos, qvel) -> (tau, state, acc,
-        row)``, one control step, jitted for one robot with ``params`` built
-        in (fewer arguments to hand over at every step).
+        row)``, one control step for one robot with ``params`` built in.
+      packed_step: ``packed_step(packing, flat, qpos, qvel) -> (tau, flat)``,
+        ``step`` jitted on its carry ``(profile, state, acc, row)`` packed
+        into a few flat arrays (fewer arrays to hand over at every step);
+        ``acc`` restarts at the first control step of each MPC step.
       observe: ``observe(qpos, qvel) -> row``, what is recorded of the state
         at the end of an MPC step, jitted likewise.
     """
@@ -55,6 +58,7 @@ class Loop:
     params: Params
     gait: gaits.Gait
     step: object
+    packed_step: object
     observe: object
 
 
@@ -67,6 +71,43 @@ def _measurement(params, qpos, qvel):
     dtype = params.robot.mass.dtype
     q, v = rbd.from_mujoco(jnp.asarray(qpos).astype(dtype), jnp.asarray(qvel).astype(dtype))
     return controller.Measurement(q=q, v=v)
+
+
+@dataclasses.dataclass(frozen=True)
+class _Packing:
+    """Where each leaf of a pytree lives in one flat array per dtype.
+
+    A jitted call's dispatch cost grows with the number of arrays handed over
+    (about 100 us for the controller state's leaves on one CPU core, a tenth
+    of a control period), so the step takes and returns its carry as a few
+    flat arrays. Hashable: it is a static argument of the jitted step.
+    """
+
+    treedef: object
+    slots: tuple
+    dtypes: tuple
+
+    @classmethod
+    def of(cls, tree):
+        leaves, treedef = jax.tree_util.tree_flatten(tree)
+        dtypes = tuple(sorted({jnp.result_type(x).name for x in leaves}))
+        sizes = [0] * len(dtypes)
+        slots = []
+        for x in leaves:
+            group = dtypes.index(jnp.result_type(x).name)
+            slots.append((group, sizes[group], tuple(np.shape(x))))
+            sizes[group] += int(np.prod(np.shape(x), dtype=int))
+        return cls(treedef=treedef, slots=tuple(slots), dtypes=dtypes)
+
+    def pack(self, tree):
+        groups = [[] for _ in self.dtypes]
+        for (group, _, _), x in zip(self.slots, jax.tree_util.tree_leaves(tree)):
+            groups[group].append(jnp.ravel(jnp.asarray(x, self.dtypes[group])))
+        return tuple(jnp.concatenate(parts) for parts in groups)
+
+    def unpack(self, flat):
+        leaves = [flat[g][start:start + int(np.prod(shape, dtype=int))].reshape(shape) for g, start, shape in self.slots]
+        return jax.tree_util.tree_unflatten(self.treedef, leaves)
 
 
 def _make_step(params, timestep: float):
@@ -92,7 +133,15 @@ def _make_step(params, timestep: float):
         )
         return tau, state, acc, row
 
-    return jax.jit(step)
+    def packed(packing, flat, qpos, qvel):
+        profile, state, acc, _ = packing.unpack(flat)
+        # The sums restart with each MPC step.
+        first = state.tick % k_mpc == 0
+        acc = jax.tree_util.tree_map(lambda a: jnp.where(first, jnp.zeros_like(a), a), acc)
+        tau, state, acc, row = step(profile, state, acc, qpos, qvel)
+        return tau, packing.pack((profile, state, acc, row))
+
+    return step, jax.jit(packed, static_argnums=0)
 
 
 def _make_observe(params):
@@ -122,7 +171,8 @@ def make_loop(params: Params, gait: gaits.Gait, friction: float = 1.0, **model_k
     if gait.durations.ndim != 1:
         raise ValueError(f"make_loop drives one robot: pass one gait, not a batch of shape {gait.durations.shape}")
     model = solo12.build_model(friction=friction, timestep=params.timing.dt, **model_kwargs)
-    return Loop(model=model, params=params, gait=gait, step=_make_step(params, model.opt.timestep),
+    step, packed_step = _make_step(params, model.opt.timestep)
+    return Loop(model=model, params=params, gait=gait, step=step, packed_step=packed_step,
                 observe=_make_observe(params))
 
 
@@ -163,21 +213,26 @@ def run(loop: Loop, profile: joystick.Profile, duration: float, qvel0=None, prog
     mujoco.mj_forward(model, data)
     dtype = params.robot.mass.dtype
     state = controller.init_state(params, _measurement(params, data.qpos, data.qvel), loop.gait)
+    acc0 = _zero_acc(dtype)
+    row0 = jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype),
+                                  jax.eval_shape(loop.step, profile, state, acc0, data.qpos, data.qvel)[3])
+    packing = _Packing.of((profile, state, acc0, row0))
+    flat = packing.pack((profile, state, acc0, row0))
     t0 = time.perf_counter()
-    jax.block_until_ready(loop.step(profile, state, _zero_acc(dtype), data.qpos, data.qvel))
+    jax.block_until_ready(loop.packed_step(packing, flat, data.qpos, data.qvel))
     jax.block_until_ready(loop.observe(data.qpos, data.qvel))
     compile_s = time.perf_counter() - t0
     rows = []
     fallen = False
     t0 = time.perf_counter()
     for _ in tqdm.trange(n_mpc, unit="MPC step", disable=not progress, leave=False):
-        acc = _zero_acc(dtype)
         for _ in range(timing.k_mpc):
-            tau, state, acc, row = loop.step(profile, state, acc, data.qpos, data.qvel)
+            tau, flat = loop.packed_step(packing, flat, data.qpos, data.qvel)
             data.ctrl[:] = np.asarray(tau)
             mujoco.mj_step(model, data)
         seen = loop.observe(data.qpos, data.qvel)
         fallen = fallen or bool(seen["fallen"])
+        _, _, acc, row = packing.unpack([np.asarray(f) for f in flat])
         rows.append({**row, **acc, **seen, "fallen": fallen})
     wall = time.perf_counter() - t0
     trace = {k: np.stack([np.asarray(r[k]) for r in rows])[None] for k in rows[0]}
