@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The GPU figures of experiments/RESULTS.md in one or two device calls (the H100 is lent in short
 # leases and a call may run 10 minutes). Run from the repository root on the device, with .whl/
-# carried:
+# carried (`bash experiments/make_device_wheels.sh` builds it here):
 #   .whl/*.whl       wheels for Python 3.12 of mujoco 4.0.1, mujoco-core, mujoco-studio(-wasm),
 #                    mujoco-mjx 3.17.0, trimesh, glfw, pyopengl, websockets (pip download --no-deps
 #                    --only-binary=:all: --python-version 3.12 --platform manylinux_2_28_x86_64 ...)
