@@ -18,7 +18,10 @@ the true state. Without one, the rollout is the undisturbed one above.
 
 Public names:
   measure(data)                              section 1: MJX state -> Measurement.
-  FALL_HEIGHT, FALL_TILT                     the fall detector's thresholds.
+  FALL_HEIGHT, FALL_TILT, has_fallen(q)      the fall detector.
+  local_velocity(q, v)                       base (vx, vy, wz) in the yaw frame.
+  zero_sums, add_control_step                the trace's per-MPC-step reductions.
+  com_height(model, q)                       CoM height above the lowest foot.
   Setup, make_setup(...)                     the MJX model and the standing start.
   LoopState, init(...), run(...)             a batch of closed loops, advanced in segments.
   simulate(setup, params, profiles, gait, n_mpc_steps)    init then run.
@@ -37,7 +40,8 @@ from sims import disturbances as dist
 from sims import rollout as ro
 from sims import solo12
 
-__all__ = ["FALL_HEIGHT", "FALL_TILT", "measure", "Setup", "make_setup", "LoopState", "init", "run", "simulate", "metrics"]
+__all__ = ["FALL_HEIGHT", "FALL_TILT", "has_fallen", "local_velocity", "zero_sums", "add_control_step", "com_height",
+           "measure", "Setup", "make_setup", "LoopState", "init", "run", "simulate", "metrics"]
 
 FALL_HEIGHT = 0.10
 """A robot has fallen when its base is lower than this [m] above the ground..."""
@@ -79,20 +83,64 @@ def make_setup(params: Params, friction: float = 1.0, **model_kwargs) -> Setup:
     return Setup(mjx_model=mjx_model, data=ro.initial_data(model, mjx_model, model.key_qpos[0]), timestep=params.timing.dt)
 
 
-def _fallen(q):
+def has_fallen(q) -> jnp.ndarray:
+    """Whether one robot at configuration ``q`` has fallen: its base is below
+    :data:`FALL_HEIGHT`, its roll or pitch beyond :data:`FALL_TILT`, or ``q``
+    is not finite. Returns a boolean scalar."""
     rpy = frames.rotation_to_rpy(frames.quaternion_to_rotation(q[3:7]))
     tilted = jnp.any(jnp.abs(rpy[:2]) > FALL_TILT)
     return tilted | (q[2] < FALL_HEIGHT) | ~jnp.all(jnp.isfinite(q))
 
 
-def _local_velocity(q, v):
-    """(vx, vy, wz) of the base in the yaw (local) frame."""
+def local_velocity(q, v) -> jnp.ndarray:
+    """(vx, vy, wz) of the base in the yaw (local) frame, the frame the
+    velocity command is given in (seed section 2). ``v`` is jaxmpc's
+    generalized velocity (base linear and angular velocity in the base
+    frame)."""
     rot = frames.quaternion_to_rotation(q[3:7])
     lin = rot @ v[:3]
     ang = rot @ v[3:6]
     yaw = frames.rotation_to_rpy(rot)[2]
     c, s = jnp.cos(yaw), jnp.sin(yaw)
     return jnp.stack([c * lin[0] + s * lin[1], -s * lin[0] + c * lin[1], ang[2]])
+
+
+def zero_sums(dtype) -> dict:
+    """The per-MPC-step reductions of the trace before its first control step
+    (see :func:`add_control_step`)."""
+    zero = jnp.zeros((), dtype)
+    return dict(velocity=jnp.zeros(3, dtype), tau_peak=zero, energy=zero, safety_steps=jnp.zeros((), jnp.int32))
+
+
+def add_control_step(sums: dict, meas: controller.Measurement, tau, applied, safety, timestep: float,
+                     k_mpc: int) -> dict:
+    """Fold one control step into the MPC step's reductions.
+
+    Args:
+      sums: from :func:`zero_sums` or a previous call.
+      meas: the true state at the control step's start.
+      tau: the controller's torques (12,) [N m].
+      applied: the torques the motors get (12,) [N m].
+      safety: whether the safety controller acted (bool scalar).
+      timestep: physics step [s].
+      k_mpc: control steps per MPC step.
+
+    Returns:
+      ``sums`` with ``velocity`` (running mean over the MPC step of
+      :func:`local_velocity`), ``tau_peak`` (max |tau|), ``energy`` (sum of
+      |applied . qd| dt [J]) and ``safety_steps`` updated.
+    """
+    return dict(
+        velocity=sums["velocity"] + local_velocity(meas.q, meas.v) / k_mpc,
+        tau_peak=jnp.maximum(sums["tau_peak"], jnp.max(jnp.abs(tau))),
+        energy=sums["energy"] + jnp.sum(jnp.abs(applied * meas.v[6:])) * timestep,
+        safety_steps=sums["safety_steps"] + jnp.asarray(safety).astype(jnp.int32),
+    )
+
+
+def com_height(model, q) -> jnp.ndarray:
+    """CoM height above the lowest foot centre [m], the trace's ``height``."""
+    return rbd.center_of_mass(model, q)[2] - jnp.min(rbd.frame_placement(model, q, FOOT_FRAMES)[1][:, 2])
 
 
 @pytree_dataclass
@@ -216,25 +264,18 @@ def run(setup: Setup, params: Params, profiles: joystick.Profile, state: LoopSta
                     applied = dist.scale_torque(w, tau)
                     data = dist.apply_push(model, w, data.replace(ctrl=applied), meas.q, tick, setup.timestep)
                 data = mjx.step(model, data)
-                acc = dict(
-                    velocity=acc["velocity"] + _local_velocity(meas.q, meas.v) / k_mpc,
-                    tau_peak=jnp.maximum(acc["tau_peak"], jnp.max(jnp.abs(tau))),
-                    energy=acc["energy"] + jnp.sum(jnp.abs(applied * meas.v[6:])) * setup.timestep,
-                    safety_steps=acc["safety_steps"] + diag.safety.astype(jnp.int32),
-                )
+                acc = add_control_step(acc, meas, tau, applied, diag.safety, setup.timestep, k_mpc)
                 return (state, data, acc, observer), (tau, diag)
 
-            zero = jnp.zeros((), data.qpos.dtype)
-            acc0 = dict(velocity=jnp.zeros(3, zero.dtype), tau_peak=zero, energy=zero,
-                        safety_steps=jnp.zeros((), jnp.int32))
+            dtype = data.qpos.dtype
             (state, data, acc, observer), (taus, diags) = jax.lax.scan(
-                control, (state, data, acc0, loop.observer), None, length=k_mpc)
+                control, (state, data, zero_sums(dtype), loop.observer), None, length=k_mpc)
             meas = measure(data)
-            fallen = loop.fallen | _fallen(meas.q)
+            fallen = loop.fallen | has_fallen(meas.q)
             last = jax.tree_util.tree_map(lambda x: x[-1], diags)
             step = loop.step + 1
             record = dict(
-                t=(step * timing.dt_mpc).astype(zero.dtype),
+                t=(step * timing.dt_mpc).astype(dtype),
                 q=meas.q,
                 v=meas.v,
                 tau=taus[-1],
@@ -247,8 +288,7 @@ def run(setup: Setup, params: Params, profiles: joystick.Profile, state: LoopSta
                 mpc_prediction=last.prediction_world,
                 qp_iterations=last.mpc_iterations,
                 qp_status=last.mpc_status,
-                height=rbd.center_of_mass(p.model, meas.q)[2]
-                - jnp.min(rbd.frame_placement(p.model, meas.q, FOOT_FRAMES)[1][:, 2]),
+                height=com_height(p.model, meas.q),
                 fallen=fallen,
                 **acc,
             )

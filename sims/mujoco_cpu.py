@@ -30,7 +30,7 @@ import tqdm
 
 from jaxmpc import controller, joystick, rbd
 from jaxmpc import gait as gaits
-from jaxmpc.params import FOOT_FRAMES, Params
+from jaxmpc.params import Params
 from sims import closed_loop, solo12
 
 __all__ = ["Loop", "make_loop", "run"]
@@ -60,11 +60,6 @@ class Loop:
     step: object
     packed_step: object
     observe: object
-
-
-def _zero_acc(dtype):
-    zero = jnp.zeros((), dtype)
-    return dict(velocity=jnp.zeros(3, dtype), tau_peak=zero, energy=zero, safety_steps=jnp.zeros((), jnp.int32))
 
 
 def _measurement(params, qpos, qvel):
@@ -116,16 +111,10 @@ def _make_step(params, timestep: float):
 
     def step(profile, state, acc, qpos, qvel):
         meas = _measurement(params, qpos, qvel)
-        q, v = meas.q, meas.v
         # The command is held over each MPC step, as in sims.closed_loop.run.
-        cmd = joystick.command(profile, (state.tick // k_mpc) * timing.dt_mpc).astype(q.dtype)
+        cmd = joystick.command(profile, (state.tick // k_mpc) * timing.dt_mpc).astype(meas.q.dtype)
         tau, state, diag = controller.controller_step(params, state, meas, cmd)
-        acc = dict(
-            velocity=acc["velocity"] + closed_loop._local_velocity(q, v) / k_mpc,
-            tau_peak=jnp.maximum(acc["tau_peak"], jnp.max(jnp.abs(tau))),
-            energy=acc["energy"] + jnp.sum(jnp.abs(tau * v[6:])) * timestep,
-            safety_steps=acc["safety_steps"] + diag.safety.astype(jnp.int32),
-        )
+        acc = closed_loop.add_control_step(acc, meas, tau, tau, diag.safety, timestep, k_mpc)
         row = dict(
             command=cmd, tau=tau, feet=diag.feet, contact=diag.contacts, forces=diag.forces,
             footsteps=diag.footholds, swing_target=diag.swing_target, mpc_prediction=diag.prediction_world,
@@ -150,9 +139,8 @@ def _make_observe(params):
 
 def _observe(params, qpos, qvel):
     meas = _measurement(params, qpos, qvel)
-    _, feet = rbd.frame_placement(params.model, meas.q, FOOT_FRAMES)
-    height = rbd.center_of_mass(params.model, meas.q)[2] - jnp.min(feet[:, 2])
-    return dict(q=meas.q, v=meas.v, height=height, fallen=closed_loop._fallen(meas.q))
+    return dict(q=meas.q, v=meas.v, height=closed_loop.com_height(params.model, meas.q),
+                fallen=closed_loop.has_fallen(meas.q))
 
 
 def make_loop(params: Params, gait: gaits.Gait, friction: float = 1.0, **model_kwargs) -> Loop:
@@ -213,7 +201,7 @@ def run(loop: Loop, profile: joystick.Profile, duration: float, qvel0=None, prog
     mujoco.mj_forward(model, data)
     dtype = params.robot.mass.dtype
     state = controller.init_state(params, _measurement(params, data.qpos, data.qvel), loop.gait)
-    acc0 = _zero_acc(dtype)
+    acc0 = closed_loop.zero_sums(dtype)
     row0 = jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype),
                                   jax.eval_shape(loop.step, profile, state, acc0, data.qpos, data.qvel)[3])
     packing = _Packing.of((profile, state, acc0, row0))

@@ -1,4 +1,4 @@
-"""Closed-loop walking on CPU MJX (issue: Solo12 walks in MJX).
+"""Closed-loop walking on CPU MJX (issue: Solo12 walks in MJX), and the loop's per-step records.
 
 One compiled rollout serves every test: four robots run the walking trot for
 10 s, each on its own command (in place, 0.5 m/s forward, 0.3 m/s sideways,
@@ -9,10 +9,11 @@ function behind ``jaxmpc walk``, whose test compiles the same program).
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pinocchio as pin
 import pytest
 
-from jaxmpc import controller, gait, joystick
-from jaxmpc.params import default_params
+from jaxmpc import controller, gait, joystick, rbd
+from jaxmpc.params import FOOT_FRAMES, default_params
 from sims import closed_loop, rollout, scenarios
 
 DURATION = 10.0
@@ -111,3 +112,64 @@ def test_bad_rollout_arguments_are_refused(params):
     state = closed_loop.init(setup, params, g, 1)
     with pytest.raises(ValueError):
         closed_loop.run(setup, params, profiles, state, 0)
+
+
+def _q(xyz, rpy, joints):
+    quat = pin.Quaternion(pin.rpy.rpyToMatrix(np.asarray(rpy, float)))
+    return np.concatenate([xyz, [quat.x, quat.y, quat.z, quat.w], joints])
+
+
+def test_has_fallen_flags_low_tilted_and_non_finite_states():
+    joints = np.zeros(12)
+    upright = _q([0, 0, 0.24], [0.1, -0.2, 2.0], joints)
+    assert not bool(closed_loop.has_fallen(jnp.asarray(upright)))
+    low = _q([0, 0, closed_loop.FALL_HEIGHT - 1e-3], [0, 0, 0], joints)
+    rolled = _q([0, 0, 0.24], [closed_loop.FALL_TILT + 0.05, 0, 0], joints)
+    pitched = _q([0, 0, 0.24], [0, -(closed_loop.FALL_TILT + 0.05), 0], joints)
+    nan = upright.copy()
+    nan[9] = np.nan
+    for q in (low, rolled, pitched, nan):
+        assert bool(closed_loop.has_fallen(jnp.asarray(q)))
+
+
+def test_local_velocity_is_the_base_velocity_in_the_yaw_frame():
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        rpy = rng.uniform(-0.5, 0.5, 3) * np.array([1, 1, 6])
+        q = _q(rng.normal(size=3), rpy, rng.normal(size=12))
+        v = rng.normal(size=18)
+        world_lin = pin.rpy.rpyToMatrix(rpy) @ v[:3]
+        world_ang = pin.rpy.rpyToMatrix(rpy) @ v[3:6]
+        yaw = pin.rpy.rpyToMatrix(0.0, 0.0, rpy[2])
+        expected = np.r_[(yaw.T @ world_lin)[:2], world_ang[2]]
+        np.testing.assert_allclose(closed_loop.local_velocity(jnp.asarray(q), jnp.asarray(v)), expected, atol=1e-12)
+
+
+def test_add_control_step_reduces_one_mpc_step():
+    rng = np.random.default_rng(4)
+    k_mpc, dt = 4, 1e-3
+    sums = closed_loop.zero_sums(jnp.float64)
+    steps = []
+    for i in range(k_mpc):
+        q = _q([0, 0, 0.24], [0, 0, 0.3 * i], np.zeros(12))
+        v, tau, applied = rng.normal(size=18), rng.normal(size=12), rng.normal(size=12)
+        steps.append((q, v, tau, applied, i == 2))
+        sums = closed_loop.add_control_step(sums, controller.Measurement(q=jnp.asarray(q), v=jnp.asarray(v)),
+                                            jnp.asarray(tau), jnp.asarray(applied), jnp.asarray(i == 2), dt, k_mpc)
+    velocity = np.mean([closed_loop.local_velocity(jnp.asarray(q), jnp.asarray(v)) for q, v, *_ in steps], axis=0)
+    np.testing.assert_allclose(sums["velocity"], velocity, atol=1e-12)
+    np.testing.assert_allclose(sums["tau_peak"], max(np.abs(t).max() for _, _, t, _, _ in steps))
+    np.testing.assert_allclose(sums["energy"], sum(np.abs(a * v[6:]).sum() * dt for _, v, _, a, _ in steps))
+    assert int(sums["safety_steps"]) == 1
+
+
+def test_com_height_is_the_com_above_the_lowest_foot(params):
+    pm = pin.buildModelFromUrdf(rbd.solo12_urdf_path(), pin.JointModelFreeFlyer())
+    pd = pm.createData()
+    rng = np.random.default_rng(5)
+    for _ in range(3):
+        q = _q(rng.normal(size=3) * 0.1 + [0, 0, 0.25], rng.uniform(-0.3, 0.3, 3), rng.uniform(-1, 1, 12))
+        com = pin.centerOfMass(pm, pd, q)
+        pin.framesForwardKinematics(pm, pd, q)
+        lowest = min(pd.oMf[pm.getFrameId(f)].translation[2] for f in FOOT_FRAMES)
+        np.testing.assert_allclose(closed_loop.com_height(params.model, jnp.asarray(q)), com[2] - lowest, atol=1e-12)
