@@ -20,7 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxmpc import gait, joystick
-from jaxmpc.params import default_params
+from jaxmpc.params import STATE_WEIGHTS, default_params, with_state_weights
 from sims import closed_loop
 
 
@@ -30,11 +30,14 @@ def main(argv=None):
     parser.add_argument("--duration", type=float, default=10.0, help="simulated time [s] (default 10)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the random commands (default 0)")
     parser.add_argument("--dtype", choices=("float32", "float64"), default="float32")
+    parser.add_argument("--mpc-weights", choices=tuple(STATE_WEIGHTS), default="seed",
+                        help="MPC state weights: seed (2020) or later (the original's later ones) (default seed)")
     parser.add_argument("--out", default="out/walk_report.json", help="per-robot metrics (JSON)")
     args = parser.parse_args(argv)
     if args.random < 0 or args.duration <= 0:
         raise SystemExit("--random must be >= 0 and --duration positive")
-    params = default_params(dtype=jnp.float64 if args.dtype == "float64" else jnp.float32)
+    params = with_state_weights(default_params(dtype=jnp.float64 if args.dtype == "float64" else jnp.float32),
+                                args.mpc_weights)
     timing = params.timing
     rng = np.random.default_rng(args.seed)
     cases = [("forward 1.0 m/s + turn 0.5 rad/s", "walking_trot", (1.0, 0.0, 0.5)),
@@ -57,11 +60,11 @@ def main(argv=None):
     for i, (name, g, c) in enumerate(cases):
         rows.append(dict(case=name, gait=g, command=list(c), **{k: float(v[i]) for k, v in m.items()}))
     os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
-    summary = dict(robots=len(cases), duration=args.duration, compile_s=t1 - t0, run_s=t2 - t1,
+    summary = dict(robots=len(cases), duration=args.duration, mpc_weights=args.mpc_weights, compile_s=t1 - t0, run_s=t2 - t1,
                    device=str(jax.devices()[0]), rows=rows)
     with open(args.out, "w") as f:
         json.dump(summary, f, indent=1)
-    print(f"{len(cases)} robots x {args.duration} s on {jax.devices()[0]}: compile {t1 - t0:.1f} s, run {t2 - t1:.1f} s")
+    print(f"{len(cases)} robots x {args.duration} s on {jax.devices()[0]}, MPC weights {args.mpc_weights}: compile {t1 - t0:.1f} s, run {t2 - t1:.1f} s")
     print(f"{'case':<34} {'vx err':>7} {'vy err':>7} {'wz err':>7} {'h err':>7} {'fell':>5}")
     for r in rows[:3]:
         print(f"{r['case']:<34} {r['vx_error']:>7.3f} {r['vy_error']:>7.3f} {r['wz_error']:>7.3f} "

@@ -45,6 +45,7 @@ class _Parser(argparse.ArgumentParser):
 
 def _walk_arguments(p):
     from jaxmpc import gait, joystick
+    from jaxmpc.params import STATE_WEIGHTS
 
     p.add_argument("--robots", type=argtypes.positive_int, default=4, help="number of robots simulated in parallel (default 4)")
     p.add_argument("--duration", type=argtypes.positive_float, default=5.0, help="simulated time [s] (default 5.0)")
@@ -61,6 +62,9 @@ def _walk_arguments(p):
         help=f"velocity profile: {', '.join(joystick.PROFILES)} (default forward: ramp to 0.5 m/s)",
     )
     p.add_argument("--friction", type=argtypes.positive_float, default=1.0, help="foot/ground friction coefficient (default 1.0)")
+    p.add_argument("--mpc-weights", type=argtypes.choice(tuple(STATE_WEIGHTS), "MPC state weights"), default="seed",
+                   help="MPC state weights: seed (2020) or later (the original's later, stiffer height and yaw; "
+                        "needed for 1 m/s, pacing and bounding) (default seed)")
     p.add_argument("--simulator", choices=("mjx", "mujoco"), default="mjx",
                    help="mjx (batched) or mujoco (CPU MuJoCo, one robot: --robots 1) (default mjx)")
     p.add_argument("--plot", metavar="PATH", default="out/walk_velocity.png",
@@ -148,8 +152,11 @@ def _walk(args):
     from jaxmpc import plotting
     from sims import scenarios
 
+    from jaxmpc.params import default_params, with_state_weights
+
     result = scenarios.walk(
         n_robots=args.robots,
+        params=with_state_weights(default_params(), args.mpc_weights),
         duration=args.duration,
         gait=args.gait,
         profile=args.profile,
@@ -157,8 +164,8 @@ def _walk(args):
         progress=not args.no_progress,
         simulator=args.simulator,
     )
-    figures = dict(gait=args.gait, profile=args.profile, **_summary(result))
-    print(f"gait {args.gait}, profile {args.profile} (errors: mean over robots of the mean absolute error "
+    figures = dict(gait=args.gait, profile=args.profile, mpc_weights=args.mpc_weights, **_summary(result))
+    print(f"gait {args.gait}, profile {args.profile}, MPC weights {args.mpc_weights} (errors: mean over robots of the mean absolute error "
           f"over the second half)")
     for label, key, fmt in _WALK_ROWS:
         print(f"  {label:<22} {fmt.format(figures[key])}")

@@ -29,6 +29,9 @@ __all__ = [
     "RobotConstants",
     "Params",
     "default_state_weights",
+    "later_state_weights",
+    "STATE_WEIGHTS",
+    "with_state_weights",
     "robot_constants",
     "default_params",
     "with_payload",
@@ -100,6 +103,39 @@ def default_state_weights():
     pos = np.array([0.1, 0.1, 1.0, 0.11, 0.11, 0.11])
     vel = np.concatenate([2.0 * np.sqrt(pos[:3]), 0.05 * np.sqrt(pos[3:])])
     return np.concatenate([pos, vel])
+
+
+def later_state_weights():
+    """The original's later state weights of eq. 83, in the order of eq. 47.
+
+    ``[x y z roll pitch yaw] = [2 2 10 0.25 0.25 10]``, linear velocities
+    ``[0.2 0.2 0.2]``, angular velocities ``[0 0 0.3]`` (REFERENCE.md
+    section 2): ten times the height weight of :func:`default_state_weights`
+    and a tenth of its vertical-velocity weight, so the force plan holds the
+    height far more stiffly (first vertical force per metre of height error,
+    four feet down: 690 N/m against 18 N/m). With the 2020 weights the height loop is soft
+    enough that a few percent of model error in the vertical forces drifts
+    the height by centimetres: at 1 m/s the walking trot sinks about 6 mm/s
+    and falls after 8-10 s, the pacing gait climbs 3-4 cm/s; with these
+    weights both hold their height within a few millimetres.
+    """
+    return np.array([2.0, 2.0, 10.0, 0.25, 0.25, 10.0, 0.2, 0.2, 0.2, 0.0, 0.0, 0.3])
+
+
+STATE_WEIGHTS = {"seed": default_state_weights, "later": later_state_weights}
+"""Named state-weight sets of the MPC: the seed's (2020) and the original's later ones."""
+
+
+def with_state_weights(params: "Params", name: str) -> "Params":
+    """``params`` with the MPC state weights named ``name`` (a key of :data:`STATE_WEIGHTS`).
+
+    Raises:
+      ValueError: if ``name`` is not a key of :data:`STATE_WEIGHTS`.
+    """
+    if name not in STATE_WEIGHTS:
+        raise ValueError(f"unknown MPC state weights {name!r}; choose one of {sorted(STATE_WEIGHTS)}")
+    weights = jnp.asarray(STATE_WEIGHTS[name](), params.mpc.state_weights.dtype)
+    return params.replace(mpc=params.mpc.replace(state_weights=weights))
 
 
 @pytree_dataclass

@@ -542,3 +542,28 @@ def test_float32_batch_agrees_with_float64(batch):
         cost = lambda f: 0.5 * f @ H @ f + q @ f + c
         optimum = cost(np.asarray(ref.forces[i]).reshape(-1))
         assert abs(cost(np.asarray(r.forces[i], np.float64).reshape(-1)) - optimum) <= 5e-3 * optimum, i
+
+
+def test_later_state_weights_are_the_originals_and_hold_the_height_more_stiffly(robot):
+    """The named weight sets of jaxmpc.params against REFERENCE.md section 2, and the claim of
+    ``later_state_weights``: 1 cm above the reference height, four feet down, the optimum's first
+    vertical force (OSQP on the seed matrices) falls below m g more than ten times as much with the
+    later weights (6.9 N) as with the seed's (0.18 N)."""
+    from jaxmpc import params as P
+
+    np.testing.assert_array_equal(P.STATE_WEIGHTS["later"](), [2, 2, 10, 0.25, 0.25, 10, 0.2, 0.2, 0.2, 0, 0, 0.3])
+    np.testing.assert_array_equal(P.STATE_WEIGHTS["seed"](), P.default_state_weights())
+    later = P.with_state_weights(P.default_params(dtype=jnp.float64), "later")
+    np.testing.assert_array_equal(later.mpc.state_weights, P.later_state_weights())
+    with pytest.raises(ValueError, match="unknown MPC state weights 'stiff'; choose one of"):
+        P.with_state_weights(later, "stiff")
+    x0 = np.zeros(12)
+    x0[2] = robot["height"] + 0.01
+    prob = standing_problem(robot, [1, 1, 1, 1], x0=x0)
+    deficit = {}
+    for name in ("seed", "later"):
+        mpc = MPCParams(state_weights=jnp.asarray(P.STATE_WEIGHTS[name]()), force_weight=1e-5)
+        x = osqp_solve(*C.seed_qp_stacked(seed_qp(prob, mpc)))
+        deficit[name] = robot["mass"] * C.GRAVITY - x[12 * N :].reshape(N, 4, 3)[0, :, 2].sum()
+    assert deficit["seed"] > 0
+    assert deficit["later"] > 10 * deficit["seed"], deficit

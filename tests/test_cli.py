@@ -30,6 +30,7 @@ def test_walk_prints_a_summary_and_writes_json(tmp_path, capsys):
         (["walk", "--robots", "0"], "--robots"),
         (["walk", "--gait", "moonwalk"], "--gait"),
         (["walk", "--profile", "zigzag"], "--profile"),
+        (["walk", "--mpc-weights", "stiff"], "--mpc-weights"),
     ],
 )
 def test_bad_arguments_exit_with_one_line(argv, argument):
