@@ -58,7 +58,7 @@ import pandas as pd
 
 from jaxmpc import argtypes
 from jaxmpc import gait as gaits
-from jaxmpc.params import default_params, with_payload
+from jaxmpc.params import STATE_WEIGHTS, default_params, with_payload, with_state_weights
 from sims import closed_loop
 from sims import disturbances as dist
 from sims import sweep
@@ -124,6 +124,8 @@ class Config:
       model_error: ``unknown`` (the controller keeps the nominal model) or
         ``known`` (it is told each run's payload and CoM offset; module
         docstring).
+      mpc_weights: the MPC's state weights, a name of
+        :data:`jaxmpc.params.STATE_WEIGHTS` (``seed`` or ``later``).
     """
 
     duration: float = 5.0
@@ -138,6 +140,7 @@ class Config:
     window: tuple = None
     dtype: str = "float32"
     model_error: str = "unknown"
+    mpc_weights: str = "seed"
 
     def check(self, timing):
         """Raise ``ValueError`` for settings no experiment can run with."""
@@ -162,6 +165,8 @@ class Config:
             raise ValueError(f"dtype must be float32 or float64, got {self.dtype!r}")
         if self.model_error not in MODEL_ERRORS:
             raise ValueError(f"model_error must be one of {', '.join(MODEL_ERRORS)}, got {self.model_error!r}")
+        if self.mpc_weights not in STATE_WEIGHTS:
+            raise ValueError(f"mpc_weights must be one of {', '.join(STATE_WEIGHTS)}, got {self.mpc_weights!r}")
         self.settings.check()
 
     def n_mpc_steps(self, timing) -> int:
@@ -178,6 +183,8 @@ class Config:
         # Folders written before this setting existed are the unknown case: they stay resumable.
         if self.model_error == "unknown":
             del out["model_error"]
+        if self.mpc_weights == "seed":
+            del out["mpc_weights"]
         return out
 
 
@@ -305,7 +312,7 @@ def run_experiment(sizes: dict, seeds, out_dir, config: Config = Config(), chunk
         experiment of other shared settings.
     """
     dtype = jnp.float64 if config.dtype == "float64" else jnp.float32
-    params = default_params(dtype)
+    params = with_state_weights(default_params(dtype), config.mpc_weights)
     config.check(params.timing)
     if int(chunk_size) < 1:
         raise ValueError(f"chunk_size must be a positive number of runs, got {chunk_size}")
@@ -519,6 +526,9 @@ def add_arguments(parser):
                         help="known: each run's controller is told its payload and CoM offset (its model, the MPC's "
                              "mass and inertia and the reference height include them); unknown: it keeps the nominal "
                              "model. Other disturbances stay unknown to it (default unknown)")
+    parser.add_argument("--mpc-weights", choices=tuple(STATE_WEIGHTS), default="seed",
+                        help="MPC state weights: seed (2020) or later (the original's later ones, a stiffer height "
+                             "loop) (default seed)")
     parser.add_argument("--chunk", type=argtypes.positive_int, default=1024, help="runs simulated at once (default 1024)")
     parser.add_argument("--max-chunks", type=argtypes.positive_int, default=None,
                         help="stop after this many chunks (a rerun resumes; default: all)")
@@ -535,7 +545,7 @@ def config_from_args(args) -> Config:
     return Config(duration=args.duration, command=(args.vx, args.vy, args.wz), t_start=args.t_start,
                   t_ramp=args.t_ramp, gait=args.gait, friction=args.friction, settings=settings,
                   step_boxes=args.step_boxes, velocity_noise=tuple(args.velocity_noise), window=None if args.window is None else tuple(args.window),
-                  dtype=args.dtype, model_error=args.model_error)
+                  dtype=args.dtype, model_error=args.model_error, mpc_weights=args.mpc_weights)
 
 
 def sizes_from_args(args) -> dict:

@@ -110,6 +110,13 @@ def test_bad_batches_are_refused(setup, flat):
     assert known.model_error == "known" and known.record()["model_error"] == "known"
     assert "model_error" not in robustness.config_from_args(parser.parse_args([])).record(), \
         "the unknown case records as folders written before the setting existed"
+    with pytest.raises(SystemExit):
+        parser.parse_args(["--mpc-weights", "stiff"])
+    with pytest.raises(ValueError, match="mpc_weights must be one of seed, later"):
+        robustness.Config(mpc_weights="stiff").check(default_params().timing)
+    later = robustness.config_from_args(parser.parse_args(["--mpc-weights", "later"]))
+    assert later.mpc_weights == "later" and later.record()["mpc_weights"] == "later"
+    assert "mpc_weights" not in robustness.config_from_args(parser.parse_args([])).record()
 
 
 def test_draws_follow_the_seed_not_the_kind(setup):
