@@ -150,9 +150,8 @@ _WALK_ROWS = (
 
 def _walk(args):
     from jaxmpc import plotting
-    from sims import scenarios
-
     from jaxmpc.params import default_params, with_state_weights
+    from sims import scenarios
 
     result = scenarios.walk(
         n_robots=args.robots,

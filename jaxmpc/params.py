@@ -115,7 +115,7 @@ def later_state_weights():
     height far more stiffly (first vertical force per metre of height error,
     four feet down: 690 N/m against 18 N/m). With the 2020 weights the height loop is soft
     enough that a few percent of model error in the vertical forces drifts
-    the height by centimetres: at 1 m/s the walking trot sinks about 6 mm/s
+    the height by centimetres: at 1 m/s the walking trot sinks about 7 mm/s
     and falls after 8-10 s, the pacing gait climbs 3-4 cm/s; with these
     weights both hold their height within a few millimetres.
     """
@@ -133,7 +133,7 @@ def with_state_weights(params: "Params", name: str) -> "Params":
       ValueError: if ``name`` is not a key of :data:`STATE_WEIGHTS`.
     """
     if name not in STATE_WEIGHTS:
-        raise ValueError(f"unknown MPC state weights {name!r}; choose one of {sorted(STATE_WEIGHTS)}")
+        raise ValueError(f"unknown MPC state weights {name!r}; choose one of {', '.join(STATE_WEIGHTS)}")
     weights = jnp.asarray(STATE_WEIGHTS[name](), params.mpc.state_weights.dtype)
     return params.replace(mpc=params.mpc.replace(state_weights=weights))
 

@@ -100,6 +100,9 @@ CONFIG_FILE = "config.json"
 _RUN_COLUMNS = ("run_id", "kind", "size", "seed")
 MODEL_ERRORS = ("unknown", "known")
 """Values of ``Config.model_error``: whether the controller is told the inertial model error."""
+_ADDED_CHOICES = {"model_error": MODEL_ERRORS, "mpc_weights": tuple(STATE_WEIGHTS)}
+"""Settings of :class:`Config` added after the first result folders, with their allowed values.
+At their default they are left out of ``config.json``, so those folders stay resumable."""
 _TRACE_KEYS = ("t", "q", "v", "velocity", "command", "height", "fallen", "qp_status", "tau_peak", "energy",
                "safety_steps")
 
@@ -163,10 +166,9 @@ class Config:
             raise ValueError(f"window must be (t0, t1) with 0 <= t0 < t1 <= duration = {self.duration}, got {self.window}")
         if self.dtype not in ("float32", "float64"):
             raise ValueError(f"dtype must be float32 or float64, got {self.dtype!r}")
-        if self.model_error not in MODEL_ERRORS:
-            raise ValueError(f"model_error must be one of {', '.join(MODEL_ERRORS)}, got {self.model_error!r}")
-        if self.mpc_weights not in STATE_WEIGHTS:
-            raise ValueError(f"mpc_weights must be one of {', '.join(STATE_WEIGHTS)}, got {self.mpc_weights!r}")
+        for name, allowed in _ADDED_CHOICES.items():
+            if getattr(self, name) not in allowed:
+                raise ValueError(f"{name} must be one of {', '.join(allowed)}, got {getattr(self, name)!r}")
         self.settings.check()
 
     def n_mpc_steps(self, timing) -> int:
@@ -180,11 +182,10 @@ class Config:
         out["velocity_noise"] = [float(v) for v in self.velocity_noise]
         out["window"] = None if self.window is None else [float(w) for w in self.window]
         out["settings"] = {k: list(v) if isinstance(v, tuple) else v for k, v in out["settings"].items()}
-        # Folders written before this setting existed are the unknown case: they stay resumable.
-        if self.model_error == "unknown":
-            del out["model_error"]
-        if self.mpc_weights == "seed":
-            del out["mpc_weights"]
+        defaults = {f.name: f.default for f in dataclasses.fields(self)}
+        for name in _ADDED_CHOICES:
+            if out[name] == defaults[name]:
+                del out[name]
         return out
 
 

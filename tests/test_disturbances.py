@@ -102,21 +102,16 @@ def test_bad_batches_are_refused(setup, flat):
     args = parser.parse_args(["--disturbance", "payload=0,0.5", "--disturbance", "noise=lin:0:2:3"])
     assert robustness.sizes_from_args(args) == {"payload": (0.0, 0.5), "noise": (0.0, 1.0, 2.0)}
     assert robustness.sizes_from_args(parser.parse_args([])) == robustness.DEFAULT_DISTURBANCES
-    with pytest.raises(SystemExit):
-        parser.parse_args(["--model-error", "guessed"])
-    with pytest.raises(ValueError, match="model_error must be one of unknown, known"):
-        robustness.Config(model_error="guessed").check(default_params().timing)
-    known = robustness.config_from_args(parser.parse_args(["--model-error", "known"]))
-    assert known.model_error == "known" and known.record()["model_error"] == "known"
-    assert "model_error" not in robustness.config_from_args(parser.parse_args([])).record(), \
-        "the unknown case records as folders written before the setting existed"
-    with pytest.raises(SystemExit):
-        parser.parse_args(["--mpc-weights", "stiff"])
-    with pytest.raises(ValueError, match="mpc_weights must be one of seed, later"):
-        robustness.Config(mpc_weights="stiff").check(default_params().timing)
-    later = robustness.config_from_args(parser.parse_args(["--mpc-weights", "later"]))
-    assert later.mpc_weights == "later" and later.record()["mpc_weights"] == "later"
-    assert "mpc_weights" not in robustness.config_from_args(parser.parse_args([])).record()
+    for option, name, allowed, chosen in (("--model-error", "model_error", "unknown, known", "known"),
+                                          ("--mpc-weights", "mpc_weights", "seed, later", "later")):
+        with pytest.raises(SystemExit):
+            parser.parse_args([option, "guessed"])
+        with pytest.raises(ValueError, match=f"{name} must be one of {allowed}"):
+            robustness.Config(**{name: "guessed"}).check(default_params().timing)
+        config = robustness.config_from_args(parser.parse_args([option, chosen]))
+        assert getattr(config, name) == chosen and config.record()[name] == chosen
+        assert name not in robustness.config_from_args(parser.parse_args([])).record(), \
+            "the default records as folders written before the setting existed"
 
 
 def test_draws_follow_the_seed_not_the_kind(setup):
