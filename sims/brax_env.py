@@ -401,7 +401,9 @@ class Solo12MPC(brax_base.Env):
             return (controller, data, sums, filt), None
 
         carry = (controller, data, closed_loop.zero_sums(self._dtype), filt)
-        (controller, data, sums, filt), _ = jax.lax.scan(control, carry, None, length=setup.period)
+        # Checkpointed per control step as in closed_loop.run: the reverse pass carries the loop's state, not every
+        # step's residuals.
+        (controller, data, sums, filt), _ = jax.lax.scan(jax.checkpoint(control), carry, None, length=setup.period)
         return controller, data, sums, filt
 
     def _command(self, target, tick):

@@ -318,9 +318,13 @@ def run(setup: Setup, params, profiles: joystick.Profile, state: LoopState, n_mp
     step of each period has ``plan`` set (the reactive-walking controller
     solves its MPC there). ``plan`` is the same for every robot and is not
     batched, so under ``vmap`` the MPC runs once per period, not at every
-    step. Each period is ``jax.checkpoint``-ed, so reverse-mode memory grows
-    with the number of periods, not control steps. The command is held over
-    each period.
+    step. Each period and each control step in it is ``jax.checkpoint``-ed,
+    so reverse-mode memory grows with the number of periods, not control
+    steps, and the inner scan carries only the loop's state between steps:
+    saving each step's residuals instead made its reverse pass carry about
+    2900 arrays, and the gradient took 21 % longer to compile for no faster
+    run (4 robots x 1 s, float32, two cores, 2026-12-17). The command is held
+    over each period.
 
     Args:
       setup: shared model (:func:`make_setup`).
@@ -393,7 +397,7 @@ def run(setup: Setup, params, profiles: joystick.Profile, state: LoopState, n_mp
                 return (state, data, acc, observer, (filt, estimate)), (tau, diag)
 
             (state, data, acc, observer, (filt, estimate)), (taus, diags) = jax.lax.scan(
-                control, (loop.controller, data, zero_sums(dtype), loop.observer, (loop.estimator, loop.estimate)),
+                jax.checkpoint(control), (loop.controller, data, zero_sums(dtype), loop.observer, (loop.estimator, loop.estimate)),
                 jnp.arange(period))
             meas = measure(data)
             fallen = loop.fallen | has_fallen(meas.q)

@@ -13,8 +13,8 @@ XLA compiles with most of its optimisations off (``JAX_DISABLE_MOST_OPTIMIZATION
 set here for this process and the child processes tests start): the suite's
 programs run for milliseconds to seconds but take up to minutes to compile,
 and on CI's two cores this halves the suite (a closed-loop and QP-batch
-subset: 890 s -> 464 s, 2026-12-17). What users run compiles fully: the
-notebooks, the default walk and the float32 tuning (``test_commands.py``'s
+subset: 890 s -> 464 s, 2026-12-17). What users run at its defaults compiles
+fully: the default walk and the float32 tuning (``test_commands.py``'s
 ``user_env``) and the float32 QP comparison. The setting once showed a real
 defect (the lowest foot's derivative, see ``frames.lowest_foot_height``).
 

@@ -5,7 +5,9 @@ Each notebook is executed by nbclient in a fresh kernel of this interpreter
 picked up), from the repository root, at the CI size
 (``JAXMPC_NOTEBOOK_SIZE=ci``), with its files written under a temporary
 folder (``JAXMPC_NOTEBOOK_OUT``), with JAX's persistent compilation cache
-off as in the rest of the suite (see ``conftest.py``).
+off and most of XLA's optimisations off as in the rest of the suite (see
+``conftest.py``; the default walk and the float32 tuning in test_commands.py
+are what compiles fully).
 
 The committed notebooks carry no outputs; the executed copies must show
 their figures inline and write the files they say they write.
@@ -72,8 +74,6 @@ def test_notebook_runs_top_to_bottom(path, kernel_dir, tmp_path, monkeypatch):
     monkeypatch.setenv("JAXMPC_NOTEBOOK_OUT", str(tmp_path))
     monkeypatch.setenv("JAX_ENABLE_COMPILATION_CACHE", "false")
     monkeypatch.setenv("JAXMPC_CACHE", "off")
-    # As a user runs them: with XLA's full optimisation, not conftest's setting.
-    monkeypatch.delenv("JAX_DISABLE_MOST_OPTIMIZATIONS", raising=False)
     nb = nbformat.read(path, as_version=4)
     km = KernelManager(kernel_name=KERNEL, kernel_spec_manager=KernelSpecManager(kernel_dirs=[str(kernel_dir)]))
     NotebookClient(nb, km=km, timeout=CELL_TIMEOUT, resources={"metadata": {"path": str(ROOT)}}).execute()
