@@ -136,10 +136,8 @@ def test_an_interrupt_dropped_by_a_finaliser_is_still_seen(monkeypatch):
     previous = signal.getsignal(signal.SIGINT)
     with interrupt.handling():
         interrupt.check("rows")
-        assert not interrupt.requested()
         obj = Finalised()
         del obj
-        assert interrupt.requested()
         with pytest.raises(KeyboardInterrupt):
             interrupt.check("rows")
     assert reached == []

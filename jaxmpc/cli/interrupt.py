@@ -14,7 +14,7 @@ import signal
 import sys
 import threading
 
-__all__ = ["handling", "check", "requested"]
+__all__ = ["handling", "check"]
 
 _requested = threading.Event()
 
@@ -45,11 +45,6 @@ def handling():
     finally:
         signal.signal(signal.SIGINT, previous)
         sys.unraisablehook = previous_hook
-
-
-def requested() -> bool:
-    """Whether a SIGINT came since :func:`handling` began."""
-    return _requested.is_set()
 
 
 def check(*_):
