@@ -245,8 +245,8 @@ def run(loop: Loop, profile: joystick.Profile, duration: float, qvel0=None, prog
       :func:`sims.closed_loop.run`'s, of NumPy arrays with leading axes (1
       robot, MPC steps); ``timing`` is a dict of ``compile_seconds`` (the
       steps' compilation and first calls, and the fallback step's
-      compilation if a step needed it) and ``wall_seconds`` (the loop itself,
-      that compilation left out).
+      compilation and first call if a step needed it) and ``wall_seconds``
+      (the loop itself, that compilation left out).
 
     Raises:
       ValueError: if ``duration`` is shorter than one MPC step or ``qvel0``
@@ -287,19 +287,21 @@ def run(loop: Loop, profile: joystick.Profile, duration: float, qvel0=None, prog
     compiled = {}
     lazy = [0.0]
 
-    def compiled_step(first, fallback):
+    def compiled_step(first, fallback, *args):
+        """The step, compiled when first asked for and then called once on ``args``: its first call costs
+        tens of milliseconds more than the next ones (the fallback's about 40 ms on one core), which is
+        counted with its compilation, not with the loop."""
         if (first, fallback) not in compiled:
             t = time.perf_counter()
-            compiled[first, fallback] = loop.packed_step.lower(packing, flat, sample(), period0, first,
-                                                               fallback).compile()
+            step = loop.packed_step.lower(packing, flat, sample(), period0, first, fallback).compile()
+            jax.block_until_ready(step(*args))
+            compiled[first, fallback] = step
             lazy[0] += time.perf_counter() - t
         return compiled[first, fallback]
 
     t0 = time.perf_counter()
-    steps = {first: compiled_step(first, False) for first in (True, False)}
+    steps = {first: compiled_step(first, False, flat, sample(), period0) for first in (True, False)}
     observe = loop.observe.lower(packing, flat, sample()).compile()
-    for first in (True, False):
-        jax.block_until_ready(steps[first](flat, sample(), period0))
     jax.block_until_ready(observe(flat, sample()))
     compile_s = time.perf_counter() - t0
     lazy[0] = 0.0
@@ -312,7 +314,7 @@ def run(loop: Loop, profile: joystick.Profile, duration: float, qvel0=None, prog
             now = sample()
             tau, stepped, retry = steps[k == 0](flat, now, at)
             if bool(retry):
-                tau, stepped, _ = compiled_step(k == 0, True)(flat, now, at)
+                tau, stepped, _ = compiled_step(k == 0, True, flat, now, at)(flat, now, at)
             flat = stepped
             data.ctrl[:] = np.asarray(tau)
             mujoco.mj_step(model, data)
