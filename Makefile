@@ -28,8 +28,10 @@ setup: $(STAMP)
 demo: setup
 	$(BIN)/jaxmpc walk
 
+# Two pytest workers, each test file on one of them (its module fixtures compile once): the suite is
+# mostly XLA compiling on one thread, so two workers use CI's two cores. Each worker holds up to ~8 GB.
 test: setup $(TSID_STAMP)
-	JAXMPC_TSID_PYTHON=$(CURDIR)/$(TSID_VENV)/bin/python $(BIN)/pytest -v --durations=30
+	JAXMPC_TSID_PYTHON=$(CURDIR)/$(TSID_VENV)/bin/python $(BIN)/pytest -v --durations=30 -n 2 --dist loadfile
 
 clean:
 	rm -rf $(VENV) $(TSID_VENV) .pytest_cache

@@ -396,9 +396,9 @@ def run(setup: Setup, params, profiles: joystick.Profile, state: LoopState, n_mp
                 acc = add_control_step(acc, meas, tau, applied, safety, setup.timestep, period)
                 return (state, data, acc, observer, (filt, estimate)), (tau, diag)
 
+            start = (loop.controller, data, zero_sums(dtype), loop.observer, (loop.estimator, loop.estimate))
             (state, data, acc, observer, (filt, estimate)), (taus, diags) = jax.lax.scan(
-                jax.checkpoint(control), (loop.controller, data, zero_sums(dtype), loop.observer, (loop.estimator, loop.estimate)),
-                jnp.arange(period))
+                jax.checkpoint(control), start, jnp.arange(period))
             meas = measure(data)
             fallen = loop.fallen | has_fallen(meas.q)
             step = loop.step + 1

@@ -13,9 +13,9 @@ implementation, with ``opt.iterations = 1``: the constraint solver's
 ``while_loop`` is not reverse-differentiable otherwise), the controller and
 its two QPs (the centroidal MPC of sections 6-9 and the inverse dynamics of
 section 10, both differentiated implicitly through their KKT conditions by
-:mod:`jaxmpc.qp.diff`). The rollout is ``jax.checkpoint``-ed per MPC step, so
-the memory of a gradient grows with the number of MPC steps, not control
-steps.
+:mod:`jaxmpc.qp.diff`). The rollout is ``jax.checkpoint``-ed per MPC step and
+per control step (:func:`sims.closed_loop.run`), so the memory of a gradient
+grows with the number of MPC steps, not control steps.
 
 Gradients through contact are noisy: a touch-down that moves by one physics
 step changes the trajectory by a jump that the pathwise derivative does not
