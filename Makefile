@@ -29,7 +29,8 @@ demo: setup
 	$(BIN)/jaxmpc walk
 
 # Two pytest workers, each test file on one of them (its module fixtures compile once): the suite is
-# mostly XLA compiling on one thread, so two workers use CI's two cores. Each worker holds up to ~8 GB.
+# mostly XLA compiling on one thread, so two workers use both of CI's cores (33 min instead of 53, 2026-12-17;
+# the workers and the commands they start held up to 18.6 GB together).
 test: setup $(TSID_STAMP)
 	JAXMPC_TSID_PYTHON=$(CURDIR)/$(TSID_VENV)/bin/python $(BIN)/pytest -v --durations=30 -n 2 --dist loadfile
 

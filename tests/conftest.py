@@ -22,10 +22,15 @@ Every module's compiled programs are dropped when the module ends
 (``jax.clear_caches``): the jitted library functions keep each executable
 they compile. Without it the test process held 7.2 GB after 15 % of the
 suite and kept growing (CI's 24 GB machine aborted it near the end); with it,
-5.8 GB at 30 % and 8.2 GB at the tuning modules (2026-12-17).
+5.8 GB at 30 % and 8.2 GB at the tuning modules (2026-12-17). The freed
+memory stayed in the process until glibc's ``malloc_trim`` gave it back (a
+closed-loop program: 1750 MB compiled, 1740 MB after ``clear_caches``, 501 MB
+after the trim), which matters with ``make test``'s two workers: their
+processes and the commands they start held up to 18.6 GB together.
 """
 
 import contextlib
+import ctypes
 import gc
 import os
 
@@ -38,12 +43,22 @@ jax.config.update("jax_enable_x64", True)
 jax.config.update("jax_enable_compilation_cache", False)
 
 
+def _release_freed_memory():
+    """Hands the C heap's free pages back to the system (glibc's ``malloc_trim``; a no-op elsewhere), so
+    that the memory of dropped executables does not stay in the worker's resident set."""
+    try:
+        ctypes.CDLL("libc.so.6").malloc_trim(0)
+    except (OSError, AttributeError):
+        pass
+
+
 @pytest.fixture(autouse=True, scope="module")
 def _drop_compiled_programs():
     """Frees the executables a test module compiled once its own fixtures are gone."""
     yield
     jax.clear_caches()
     gc.collect()
+    _release_freed_memory()
 
 
 @contextlib.contextmanager
