@@ -322,9 +322,9 @@ def run(setup: Setup, params, profiles: joystick.Profile, state: LoopState, n_mp
     so reverse-mode memory grows with the number of periods, not control
     steps, and the inner scan carries only the loop's state between steps:
     saving each step's residuals instead made its reverse pass carry about
-    2900 arrays, and the gradient took 21 % longer to compile for no faster
-    run (4 robots x 1 s, float32, two cores, 2026-12-17). The command is held
-    over each period.
+    2900 arrays, and the gradient took 136 s to compile instead of 108 s for
+    no faster run (4 robots x 1 s, float32, two cores, 2026-12-17). The
+    command is held over each period.
 
     Args:
       setup: shared model (:func:`make_setup`).

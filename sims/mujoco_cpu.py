@@ -289,7 +289,7 @@ def run(loop: Loop, profile: joystick.Profile, duration: float, qvel0=None, prog
 
     def compiled_step(first, fallback, *args):
         """The step, compiled when first asked for and then called once on ``args``: its first call costs
-        tens of milliseconds more than the next ones (the fallback's about 40 ms on one core), which is
+        tens of milliseconds more than the next ones (the fallback's 46 ms on one core), which is
         counted with its compilation, not with the loop."""
         if (first, fallback) not in compiled:
             t = time.perf_counter()
