@@ -485,12 +485,20 @@ def polish(problem: Problem, z, y):
     return z, y, _accepted(problem, z, y)
 
 
-def _run_if(pred, fn, default):
-    """``fn()`` where ``pred``, ``default`` elsewhere, ``fn`` evaluated only if some
+def _run_if(pred, fn, operands, default):
+    """``fn(*operands)`` where ``pred``, ``default`` elsewhere, ``fn`` evaluated only if some
     robot needs it: a ``while_loop`` of at most one trip, which ``vmap`` runs
     while any member's predicate holds and freezes the others (a ``lax.cond``
-    under ``vmap`` would evaluate ``fn`` for every robot at every step)."""
-    return lax.while_loop(lambda c: c[0], lambda c: (jnp.zeros_like(c[0]), fn()), (pred, default))[1]
+    under ``vmap`` would evaluate ``fn`` for every robot at every step). The
+    operands enter the body through an optimisation barrier with the loop's
+    predicate: a body computed from loop-invariant values alone is hoisted out
+    of the loop by XLA and runs at every step."""
+
+    def body(c):
+        _, ops = lax.optimization_barrier((c[0], operands))
+        return jnp.zeros_like(c[0]), fn(*ops)
+
+    return lax.while_loop(lambda c: c[0], body, (pred, default))[1]
 
 
 @functools.partial(jax.custom_jvp, nondiff_argnums=(3, 4))
@@ -508,7 +516,7 @@ def _solve(problem: Problem, x0, y0, qp_settings, fallback=True):
     start = (x0, y0, *_active_set(problem, x0, y0), jnp.zeros((), bool), jnp.zeros((), jnp.int32))
     z, y, _, _, warm, _ = lax.while_loop(lambda c: ~c[4] & (c[5] < WARM_ROUNDS), round_, start)
 
-    def admm():
+    def admm(problem, x0, y0):
         result = qp_solver.solve(problem.P, problem.c, problem.A, problem.l, problem.u, x0=x0, y0=y0,
                                  **dict(qp_settings))
         z_pol, y_pol, polished = polish(problem, result.x, result.y)
@@ -519,7 +527,7 @@ def _solve(problem: Problem, x0, y0, qp_settings, fallback=True):
     if not fallback:
         code = jnp.where(warm, qp_status.SOLVED, qp_status.UNSOLVED).astype(jnp.int32)
         return z, y, code, jnp.zeros((), jnp.int32), warm
-    return _run_if(~warm, admm, solved)
+    return _run_if(~warm, admm, (problem, x0, y0), solved)
 
 
 @_solve.defjvp

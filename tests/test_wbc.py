@@ -492,3 +492,27 @@ def test_an_inaccurate_admm_solution_is_used_and_max_iter_is_not(params, monkeyp
     out = wbc.control(model, params, q[0], v[0], one, jnp.asarray(Q_POSTURE))
     assert int(out.qp_status) == code and not bool(out.polished)
     assert bool(out.safety_reasons & wbc.SAFETY_QP_FAILED) == failed
+
+
+def test_run_if_keeps_its_branch_inside_the_loop():
+    """The fallback's one-trip loop must not be emptied by XLA's loop-invariant code motion: a branch
+    hoisted out of the loop runs at every control step (the ADMM fallback did under ``vmap``, 898
+    against 340 us a step in the one-robot MJX loop). The branch's products and factorisation stay out
+    of the entry computation, and the result is the branch's where the predicate holds."""
+
+    def branch(a, b):
+        return jnp.linalg.solve(a @ a.T + jnp.eye(a.shape[-1]), b)
+
+    def f(pred, a, b):
+        return wbc._run_if(pred, branch, (a, b), jnp.zeros_like(b))
+
+    a = jnp.arange(16.0).reshape(4, 4) / 16
+    for fn, args in ((f, (jnp.asarray(True), a, jnp.ones(4))),
+                     (jax.vmap(f), (jnp.asarray([False, True]), jnp.stack([a, a.T]), jnp.ones((2, 4))))):
+        compiled = jax.jit(fn).lower(*args).compile()
+        text = compiled.as_text()
+        entry = text[text.index("ENTRY"):]
+        entry = entry[: entry.index("\n}")]
+        assert " dot(" in text and " dot(" not in entry and "custom-call(" not in entry
+        expected = jnp.where(args[0][..., None], jnp.vectorize(branch, signature="(n,n),(n)->(n)")(*args[1:]), 0.0)
+        np.testing.assert_allclose(compiled(*args), expected, rtol=1e-6)
