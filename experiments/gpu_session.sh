@@ -12,6 +12,8 @@
 #     PARTS="rollout qp rbd walk_report tune" bash experiments/gpu_session.sh
 #     PARTS="sweep robustness" bash experiments/gpu_session.sh
 #     PARTS="tune_task" bash experiments/gpu_session.sh     (issue 21's 1-D result at full size)
+#     PARTS="tune_task_mixed" bash experiments/gpu_session.sh   (the same with the mixed estimator; after
+#                                                               tune_task in the same call, or its sweep is missing)
 # The brax environment's parts are not here: brax's dependencies (flax, orbax and tensorstore) are
 # more than a call may carry beside the rest.
 # Each part has its own time limit (T_<PART> seconds) and writes as it goes; everything ends up in
@@ -24,7 +26,7 @@ if [ -f .whl/pin.tar.xz ]; then
     export PYTHONPATH=$PYTHONPATH:/tmp/peers/cmeel.prefix/lib/python3.12/site-packages
 fi
 OUT=${OUT:-out/gpu}
-PARTS=${PARTS:-rollout qp rbd walk_report tune sweep robustness tune_task}
+PARTS=${PARTS:-rollout qp rbd walk_report tune sweep robustness tune_task tune_task_mixed}
 W=/tmp/gpu_results
 mkdir -p "$W" "$OUT"
 { nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv
@@ -49,6 +51,10 @@ part rbd "${T_RBD:-60}" python3 experiments/bench_rbd.py --device gpu --robots s
 part walk_report "${T_WALK:-80}" python3 experiments/walk_report.py --random 64 --duration 10 --out "$W/walk_report.json"
 part tune "${T_TUNE:-110}" python3 experiments/tune_k.py --parts cost --robots ${TUNE_ROBOTS:-512} --duration 1.0 --dtype float32 --out "$W/tune"
 part tune_task "${T_TASK:-500}" python3 experiments/tune_task.py --parts sweep,tune1d --estimators truncated --robots ${TASK_ROBOTS:-256} --held-out ${TASK_HELD_OUT:-1024} --dtype float32 --out "$W/tune_task"
+# The mixed estimator's 1-D runs against the same sweep (copied: tune1d reads the sweep's budget and best).
+mkdir -p "$W/tune_task_mixed"
+[ -f "$W/tune_task/results.json" ] && python3 -c "import json, sys; r = json.load(open(sys.argv[1])); json.dump(dict(sweep=r['sweep']), open(sys.argv[2], 'w'))" "$W/tune_task/results.json" "$W/tune_task_mixed/results.json"
+part tune_task_mixed "${T_TASK_MIXED:-400}" python3 experiments/tune_task.py --parts tune1d --tune-estimator mixed --robots ${TASK_ROBOTS:-256} --held-out ${TASK_HELD_OUT:-1024} --dtype float32 --out "$W/tune_task_mixed"
 part sweep "${T_SWEEP:-270}" python3 experiments/sweep_k.py --chunk ${SWEEP_CHUNK:-4096} --out "$W/sweep_k" --json "$W/sweep_k.json" --no-progress
 part robustness "${T_ROBUST:-270}" python3 experiments/robustness.py --seeds ${ROBUST_SEEDS:-128} --chunk ${ROBUST_CHUNK:-4096} --out "$W/robustness" --json "$W/robustness.json" --no-progress
 tar czf "$OUT/results.tgz" -C "$W" .

@@ -12,7 +12,8 @@ depends on the footstep law; the parts, in order:
   sweep     the held-out objective, and the training one, on a grid of k;
   tune1d    adam on k alone from each of --starts with at most --budget of the
             sweep's simulated robot-seconds; the end point on the held-out set
-            against the sweep's best;
+            against the sweep's best (--tune-estimator: the pathwise, zeroth-order
+            or mixed gradient of sims.tuning.Estimator);
   many      k, the 12 MPC state weights (log) and the swing apex height (log) by
             gradient, and an evosax strategy (--es) given the same simulated
             robot-seconds; both, the defaults and the original's later weights on
@@ -63,6 +64,9 @@ def build_parser():
     p.add_argument("--dtype", choices=("float32", "float64"), default="float64", help="dtype (default float64)")
     p.add_argument("--window", type=int, default=None, help="estimator window [MPC steps] (default: the task's)")
     p.add_argument("--clip", type=float, default=float("inf"), help="estimator clip norm (default inf)")
+    p.add_argument("--tune-estimator", choices=("first", "zeroth", "mixed"), default="first",
+                   help="the gradient estimator of tune1d and many (sims.tuning.Estimator's kind; zeroth and mixed "
+                        "train on antithetic pairs of one scenario each; default first)")
     p.add_argument("--sigma-k", type=float, default=0.01, help="smoothing sigma of k [s] (default 0.01)")
     p.add_argument("--sigma-log", type=float, default=0.1, help="smoothing sigma of the log leaves in 'many' "
                    "(default 0.1)")
@@ -128,7 +132,10 @@ class Study:
             self.later = dict(self.start, **{W: jnp.asarray(np.log(later_state_weights()), self.dtype)})
         self.sigma_1d = {K: args.sigma_k}
         self.setup = tuning.make_setup(self.params)
-        self.train = self.objective(self.task.train_seed, 0, self.sigma_1d)
+        self.kind = args.tune_estimator
+        self.train = self.objective(self.task.train_seed, 0, self.sigma_1d, paired=self.kind != "first")
+        # The evolution strategy draws its own perturbations: it trains on as many scenarios as robots.
+        self.train_unpaired = self.objective(self.task.train_seed, 0, {}) if self.kind != "first" else self.train
         if args.held_out % args.robots:
             raise SystemExit("--held-out must be a multiple of --robots")
         self.held = [self.objective(self.task.held_out_seed, i * args.robots, {})
@@ -136,11 +143,11 @@ class Study:
         self.gradients = jax.jit(tuning.robot_gradients, static_argnames=("window", "truncate"))
         self.forward = jax.jit(tuning.sweep)
 
-    def objective(self, seed, first, smoothing):
+    def objective(self, seed, first, smoothing, paired=False):
         from sims import tuning_tasks
 
         return tuning_tasks.objective(self.task, self.params, self.leaves, seed=int(seed), n_robots=self.args.robots,
-                                      first=first, setup=self.setup, smoothing=dict(smoothing))
+                                      first=first, setup=self.setup, smoothing=dict(smoothing), paired=paired)
 
     def smoothed(self, objective, sigma):
         return objective.replace(smoothing={p: jnp.asarray(sigma.get(p, 0.0), self.dtype) for p in self.leaves.paths})
@@ -151,13 +158,25 @@ class Study:
         return tuning.fresh_point(dict(self.start, **{K: jnp.asarray(k, self.dtype)}))
 
     def value_and_grad(self, objective, truncate=True):
-        """The estimator's ``((J, aux), g)`` at a point (:func:`sims.tuning.combine` of the per-window gradients)."""
+        """The estimator's ``((J, aux), g)`` at a point: :func:`sims.tuning.combine` of the per-window pathwise
+        gradients, mixed with the pairs' zeroth-order estimate (:func:`sims.tuning.mix`) or replaced by it
+        (``--tune-estimator``; the zeroth-order one takes the objective's program alone)."""
         from sims import tuning
 
         def vg(phi):
+            if self.kind == "zeroth":
+                _, aux = self.forward(objective, tuning.stacked([phi]))
+                aux = jax.tree_util.tree_map(lambda x: x[0], aux)
+                z = tuning.zeroth_order(objective, aux["score"])
+                return (jnp.mean(aux["score"]), dict(aux, zeroth_grads=z)), {p: jnp.mean(x, 0) for p, x in z.items()}
             (value, aux), grads = self.gradients(objective, phi, window=self.window, truncate=truncate)
             g, info = tuning.combine(grads, self.args.clip)
-            return (value, dict(aux, **info)), g
+            aux = dict(aux, **info)
+            if self.kind == "mixed":
+                z = tuning.zeroth_order(objective, aux["score"])
+                g, mixed = tuning.mix(info["robot_grads"], z, 2.0)
+                aux = dict(aux, zeroth_grads=z, **mixed)
+            return (value, aux), g
 
         return vg
 
@@ -331,7 +350,7 @@ def many_part(study, log):
     generations = max(int(args.es_budget * grad_rs // per_generation), 1)
     scales = {K: args.es_scales[0], W: args.es_scales[1], APEX: args.es_scales[2]}
     t0 = time.perf_counter()
-    phi_es, es_history = evolution.evolve(study.forward, study.smoothed(study.train, {p: 0.0 for p in sigma}),
+    phi_es, es_history = evolution.evolve(study.forward, study.smoothed(study.train_unpaired, {p: 0.0 for p in sigma}),
                                           study.start, args.es, population=args.es_population,
                                           generations=generations, sigma=args.es_sigma, scales=scales, chunk=2,
                                           progress=False)

@@ -41,8 +41,9 @@ Public names:
   Objective, make_setup, mpc_steps, build_objective, make_objective    what one evaluation needs.
   coordinates, robot_loss, loss       each robot's point and score; the objective.
   value, value_and_grad, sweep        the jitted objective, its gradient, a parallel batch of it.
-  Estimator, window_points, window_gradients, robot_gradients, combine, estimate
-                                      the gradient estimator of long rollouts.
+  Estimator, ESTIMATOR_KINDS, window_points, window_gradients, robot_gradients, combine, zeroth_order,
+  mix, estimate                       the gradient estimator of long rollouts: pathwise,
+                                      zeroth-order or mixed.
   stacked, sweep_points               many points in parallel batches of one size.
   central_difference                  central finite difference along one leaf.
   tune, NonFiniteError                an optax loop with a progress bar, resumable.
@@ -92,6 +93,9 @@ __all__ = [
     "robot_gradients",
     "combine",
     "estimate",
+    "ESTIMATOR_KINDS",
+    "zeroth_order",
+    "mix",
     "stacked",
     "sweep_points",
     "central_difference",
@@ -191,12 +195,16 @@ class Batch:
         randomised smoothing, in antithetic pairs.
       disturbance: (robots,) :class:`sims.disturbances.Disturbance` acting in
         the loop (pushes, friction, payload, ...), or None (undisturbed).
+      paired: whether robot ``b + n/2`` runs robot ``b``'s scenario (static):
+        each antithetic pair then differs only by its draws, which the
+        zeroth-order estimator needs (:class:`Estimator`).
     """
 
     profiles: joystick.Profile
     base_velocity: jnp.ndarray
     noise: dict
     disturbance: object = None
+    paired: bool = static_field(False)
 
 
 def _ranges(ranges):
@@ -632,21 +640,36 @@ sweep = jax.vmap(loss, in_axes=(None, 0))
 ``phis`` (leaves with a leading axis), all in one parallel batch."""
 
 
+ESTIMATOR_KINDS = ("first", "zeroth", "mixed")
+"""The :class:`Estimator`'s kinds: pathwise (first-order), zeroth-order, and their mix."""
+
+
 @pytree_dataclass
 class Estimator:
-    """How :func:`estimate` makes the tuning gradient out of the batch's pathwise gradients.
+    """How :func:`estimate` makes the tuning gradient out of the batch's rollouts.
 
-    Reverse mode through a multi-second rollout with contact multiplies
-    Jacobians of many touch-downs: its norm grows with the horizon and is
-    dominated by a few robots. The estimator cuts the horizon into windows,
-    each run at its own copy of the parameters, and (``truncate``) cuts the
-    loop state's derivative at each window's start: a truncated
-    back-propagation, which keeps how the parameters act within a window
-    and drops how a window's state carries their earlier action. It takes
-    each robot's gradient in each window (its copy's), drops the non-finite
-    ones, scales those longer than ``clip`` down to it, and averages over
-    robots. Without ``truncate`` the windows only split the exact gradient
-    by when the parameters act.
+    ``kind="first"``: the pathwise gradient. Reverse mode through a
+    multi-second rollout with contact multiplies Jacobians of many
+    touch-downs: its norm grows with the horizon and is dominated by a few
+    robots. The estimator cuts the horizon into windows, each run at its own
+    copy of the parameters, and (``truncate``) cuts the loop state's
+    derivative at each window's start: a truncated back-propagation, which
+    keeps how the parameters act within a window and drops how a window's
+    state carries their earlier action. It takes each robot's gradient in
+    each window (its copy's), drops the non-finite ones, scales those longer
+    than ``clip`` down to it, and averages over robots. Without ``truncate``
+    the windows only split the exact gradient by when the parameters act.
+
+    The pathwise gradient does not see the objective's jumps (a touch-down
+    a physics step earlier, a foot that slips): where they matter it is
+    biased, whatever the batch. ``kind="zeroth"``: the zeroth-order
+    estimate of the smoothed objective's gradient from the antithetic pairs
+    of a paired batch (:func:`zeroth_order`), which sees the jumps and needs
+    no reverse pass (its variance grows with the number of coordinates).
+    ``kind="mixed"``: both from the same rollouts, combined per coordinate
+    by inverse variance, the zeroth-order alone where the two disagree by
+    more than ``bias_z`` standard errors (:func:`mix`; Suh et al., "Do
+    differentiable simulators give better policy gradients?", ICML 2022).
 
     Attributes:
       clip: the largest norm of one robot's gradient in one window, in
@@ -654,11 +677,23 @@ class Estimator:
       window: the window [MPC steps] (static; 0: the whole rollout, one
         window); it must divide the rollout.
       truncate: cut the derivative between windows (static).
+      kind: one of :data:`ESTIMATOR_KINDS` (static).
+      bias_z: the mixed estimator's disagreement threshold [standard errors].
     """
 
     clip: jnp.ndarray = float("inf")
     window: int = static_field(0)
     truncate: bool = static_field(True)
+    kind: str = static_field("first")
+    bias_z: jnp.ndarray = 2.0
+
+    def check(self):
+        """Raises ValueError for an unknown kind or a non-positive threshold."""
+        if self.kind not in ESTIMATOR_KINDS:
+            raise ValueError(f"unknown estimator kind {self.kind!r}; choose one of {', '.join(ESTIMATOR_KINDS)}")
+        if not float(self.bias_z) > 0:
+            raise ValueError(f"bias_z must be positive, got {self.bias_z}")
+        return self
 
 
 def window_points(objective: Objective, phi: dict, window: int = 0) -> dict:
@@ -741,9 +776,83 @@ def combine(grads: dict, clip):
     return g, info
 
 
+def zeroth_order(objective: Objective, scores):
+    """The zeroth-order estimate of the smoothed objective's gradient from each antithetic pair.
+
+    With robot ``b + n/2`` running robot ``b``'s scenario at ``phi - sigma
+    eps_b`` (a paired batch), ``g_b = (J_b - J_{b+n/2}) / 2 * eps_b / sigma``
+    estimates ``d/dphi E_eps J(phi + sigma eps)`` (Gaussian smoothing), a
+    central difference of the pair's own scenario along a random direction.
+    Coordinates without smoothing (sigma 0) get 0, and so does a pair with a
+    non-finite score (as :func:`combine` drops a non-finite window).
+
+    Args:
+      objective: the objective (its batch paired).
+      scores: (robots,) the robots' scores.
+
+    Returns:
+      path -> (robots / 2, *leaf shape) the pairs' estimates.
+
+    Raises:
+      ValueError: for an unpaired batch.
+    """
+    if not objective.batch.paired:
+        raise ValueError("the zeroth-order estimator needs a paired batch (robot b + n/2 in robot b's scenario)")
+    half = scores.shape[0] // 2
+    diff = (scores[:half] - scores[half:]) / 2
+    diff = jnp.where(jnp.isfinite(diff), diff, 0.0)
+    out = {}
+    for p in objective.leaves.paths:
+        sigma = objective.smoothing[p]
+        eps = objective.batch.noise[p][:half]
+        d = diff.reshape((half,) + (1,) * (eps.ndim - 1))
+        out[p] = jnp.where(sigma > 0, d * eps / jnp.where(sigma > 0, sigma, 1), 0.0)
+    return out
+
+
+def mix(first: dict, zeroth: dict, bias_z):
+    """The mixed estimate per coordinate from per-robot pathwise and per-pair zeroth-order estimates.
+
+    With means ``f, z`` and squared standard errors ``s_f, s_z`` of the two,
+    ``g = a f + (1 - a) z`` with ``a = s_z / (s_f + s_z)``, and ``a = 0``
+    where ``|f - z| > bias_z sqrt(s_f + s_z)`` (the pathwise estimate is
+    biased there) or where the zeroth-order one has no spread (no
+    smoothing, or it is exact).
+
+    Args:
+      first: path -> (robots, *shape) per-robot pathwise gradients.
+      zeroth: path -> (pairs, *shape) :func:`zeroth_order`.
+      bias_z: the threshold [standard errors].
+
+    Returns:
+      ``(g, info)``: path -> (*shape); ``info`` holds ``first_weight`` and
+      ``biased`` (path -> (*shape)), the weight ``a`` and whether the
+      disagreement test fired.
+    """
+    g, weight, biased = {}, {}, {}
+    for p in first:
+        f, z = first[p], zeroth[p]
+        f_mean, z_mean = jnp.mean(f, axis=0), jnp.mean(z, axis=0)
+        s_f = jnp.var(f, axis=0, ddof=1) / f.shape[0]
+        s_z = jnp.var(z, axis=0, ddof=1) / z.shape[0]
+        total = s_f + s_z
+        off = jnp.abs(f_mean - z_mean) > bias_z * jnp.sqrt(total)
+        a = jnp.where(off | ~(s_z > 0), 0.0, s_z / jnp.where(total > 0, total, 1))
+        smoothed = jnp.any(z != 0, axis=0)
+        a = jnp.where(smoothed, a, 1.0)
+        g[p] = a * f_mean + (1 - a) * z_mean
+        weight[p], biased[p] = a, off & smoothed
+    return g, dict(first_weight=weight, biased=biased)
+
+
 def estimate(objective: Objective, phi: dict, estimator: Estimator, gradients=None):
-    """``((J, aux), g)``: the objective and the :class:`Estimator`'s gradient (``aux`` with
-    :func:`combine`'s ``info`` added); the signature of :data:`value_and_grad` once the estimator is bound.
+    """``((J, aux), g)``: the objective and the :class:`Estimator`'s gradient; the signature of
+    :data:`value_and_grad` once the estimator is bound.
+
+    ``aux`` holds :func:`robot_loss`'s entries and, for the pathwise and
+    mixed kinds, :func:`combine`'s ``info``; the zeroth-order and mixed kinds
+    add ``zeroth_grads`` (the pairs' estimates), the mixed one :func:`mix`'s
+    ``info``.
 
     Args:
       objective: the objective.
@@ -751,13 +860,35 @@ def estimate(objective: Objective, phi: dict, estimator: Estimator, gradients=No
       estimator: the estimator.
       gradients: ``gradients(objective, psi)``, :func:`window_gradients` for the
         estimator's window and truncation, jitted or compiled (default: traced
-        here; the rest is a few array operations).
+        here; the rest is a few array operations). The zeroth-order kind
+        takes no reverse pass: it calls ``gradients`` (default
+        :func:`robot_loss` at the points) for ``(scores, aux)`` only.
+
+    Raises:
+      ValueError: for a bad estimator or, for the zeroth-order and mixed
+        kinds, an unpaired batch.
     """
+    estimator.check()
+    if estimator.kind != "first" and not objective.batch.paired:
+        raise ValueError(f"the {estimator.kind} estimator needs a paired batch (robot b + n/2 in robot b's scenario)")
+    if estimator.kind == "zeroth":
+        if gradients is None:
+            gradients = robot_loss
+        scores, aux = gradients(objective, coordinates(objective, phi))
+        zeroth = zeroth_order(objective, scores)
+        g = {p: jnp.mean(x, axis=0) for p, x in zeroth.items()}
+        counts = dict(nonfinite=(~jnp.isfinite(scores)).astype(jnp.int32), clipped=jnp.zeros(scores.shape, jnp.int32))
+        return (jnp.mean(scores), dict(aux, zeroth_grads=zeroth, **counts)), g
     if gradients is None:
         gradients = functools.partial(window_gradients, window=estimator.window, truncate=estimator.truncate)
     (scores, aux), grads = gradients(objective, window_points(objective, phi, estimator.window))
     g, info = combine(grads, estimator.clip)
-    return (jnp.mean(scores), dict(aux, **info)), g
+    aux = dict(aux, **info)
+    if estimator.kind == "mixed":
+        zeroth = zeroth_order(objective, scores)
+        g, mixed = mix(info["robot_grads"], zeroth, estimator.bias_z)
+        aux = dict(aux, zeroth_grads=zeroth, **mixed)
+    return (jnp.mean(scores), aux), g
 
 
 def stacked(points) -> dict:

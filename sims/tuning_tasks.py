@@ -177,7 +177,7 @@ def get_task(name: str) -> Task:
 
 
 def scenario_batch(task: Task, setup, seed: int, n_robots: int, leaves: tuning.LeafSpec, params: Params,
-                   dtype=None, first: int = 0) -> tuning.Batch:
+                   dtype=None, first: int = 0, paired: bool = False) -> tuning.Batch:
     """Robots ``first, ..., first + n_robots - 1`` of the task's robots drawn with ``seed`` (module
     docstring), at rest at the start.
 
@@ -191,6 +191,9 @@ def scenario_batch(task: Task, setup, seed: int, n_robots: int, leaves: tuning.L
       leaves: the tuned leaves (shapes of the smoothing draws).
       params: parameters whose leaf shapes the draws follow.
       dtype: floating dtype.
+      paired: robot ``first + b + n/2`` runs robot ``first + b``'s scenario
+        (a batch of ``n/2`` scenarios, each at both draws of its antithetic
+        pair: :class:`sims.tuning.Batch`).
 
     Raises:
       ValueError: for a bad task, a negative seed or an odd batch.
@@ -200,7 +203,8 @@ def scenario_batch(task: Task, setup, seed: int, n_robots: int, leaves: tuning.L
         raise ValueError(f"seed and first must be non-negative integers, got {seed} and {first}")
     if n_robots < 2 or n_robots % 2:
         raise ValueError(f"n_robots must be even and at least 2 (antithetic pairs), got {n_robots}")
-    rngs = [np.random.default_rng([int(seed), int(first) + b]) for b in range(n_robots)]
+    scenario = [b % (n_robots // 2) if paired else b for b in range(n_robots)]
+    rngs = [np.random.default_rng([int(seed), int(first) + i]) for i in scenario]
     profiles = task.profiles(rngs, dtype)
     specs, seeds = task.specs(rngs)
     settings = dist.Settings(push_window=tuple(task.push_window))
@@ -208,11 +212,12 @@ def scenario_batch(task: Task, setup, seed: int, n_robots: int, leaves: tuning.L
     noise = tuning.smoothing_draws(np.random.default_rng([int(seed), int(first), n_robots, 1]), n_robots, leaves,
                                    params, dtype)
     return tuning.Batch(profiles=profiles, base_velocity=jnp.zeros((n_robots, 6), dtype), noise=noise,
-                        disturbance=disturbance)
+                        disturbance=disturbance, paired=bool(paired))
 
 
 def objective(task: Task, params: Params, leaves: tuning.LeafSpec, *, seed: int, n_robots: int, first: int = 0,
-              setup=None, smoothing=None, devices=None, estimator: str = "perfect") -> tuning.Objective:
+              setup=None, smoothing=None, devices=None, estimator: str = "perfect",
+              paired: bool = False) -> tuning.Objective:
     """The task's objective on ``n_robots`` drawn with ``seed`` (:func:`scenario_batch`).
 
     Args:
@@ -225,6 +230,8 @@ def objective(task: Task, params: Params, leaves: tuning.LeafSpec, *, seed: int,
       smoothing: path -> sigma (default: the task's, for the leaves tuned).
       devices: the devices the rollouts are split over.
       estimator: the state the controller is handed (:data:`sims.closed_loop.ESTIMATORS`).
+      paired: the batch in antithetic pairs of one scenario (:func:`scenario_batch`; the
+        zeroth-order and mixed gradient estimators need it).
     """
     dtype = jnp.asarray(params.footsteps.k_feedback).dtype
     setup = tuning.make_setup(params) if setup is None else setup
@@ -232,7 +239,7 @@ def objective(task: Task, params: Params, leaves: tuning.LeafSpec, *, seed: int,
         smoothing = {p: s for p, s in task.smoothing if p in leaves.paths}
     weights = tuning.make_weights(task.velocity_weights, task.height_weight, 0.0, task.tilt_weight, task.fall_cost,
                                   dtype=dtype)
-    batch = scenario_batch(task, setup, seed, n_robots, leaves, params, dtype, first)
+    batch = scenario_batch(task, setup, seed, n_robots, leaves, params, dtype, first, paired)
     return tuning.build_objective(setup, params, leaves, batch, weights,
                                   duration=task.duration, start=task.start,
                                   gait=task.gait, smoothing=smoothing, devices=devices, estimator=estimator)

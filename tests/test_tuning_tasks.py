@@ -165,6 +165,93 @@ def test_combine_drops_non_finite_windows_clips_and_averages():
     np.testing.assert_allclose(unclipped["a"], np.sum(np.where(finite, a, 0), axis=1).mean(), rtol=1e-14)
 
 
+def test_a_paired_batch_runs_each_scenario_at_both_draws_of_its_pair(task, setup, params):
+    leaves = tuning.parse_leaves(K, params)
+    paired = tuning_tasks.scenario_batch(task, setup, 7, 6, leaves, params, jnp.float64, paired=True)
+    plain = tuning_tasks.scenario_batch(task, setup, 7, 6, leaves, params, jnp.float64)
+    assert paired.paired and not plain.paired
+    for name in ("push_impulse", "push_time", "push_direction", "friction", "payload"):
+        a = np.asarray(getattr(paired.disturbance, name))
+        np.testing.assert_array_equal(a[:3], a[3:])
+        np.testing.assert_array_equal(a[:3], np.asarray(getattr(plain.disturbance, name))[:3])
+    values = np.asarray(paired.profiles.values)
+    np.testing.assert_array_equal(values[:3], values[3:])
+    eps = np.asarray(paired.noise[K])
+    np.testing.assert_array_equal(eps[:3], -eps[3:])
+
+
+def _paired_objective(task, setup, params, n_robots=8, sigma=0.01):
+    return tuning_tasks.objective(task, params, tuning.parse_leaves(f"{K},log:swing.apex_height", params),
+                                  seed=task.train_seed, n_robots=n_robots, setup=setup, smoothing={K: sigma},
+                                  paired=True)
+
+
+def test_zeroth_order_of_a_quadratic_is_its_pairs_central_differences(task, setup, params):
+    """``J_b = a k_b^2`` at ``k_b = k +- sigma eps_b``: each pair's estimate is ``2 a k eps_b^2`` exactly; the
+    leaf without smoothing gets 0; an unpaired batch is refused."""
+    objective = _paired_objective(task, setup, params)
+    k, a = 0.03, 3.0
+    phi = {K: jnp.asarray(k, jnp.float64), "swing.apex_height": jnp.asarray(-2.5, jnp.float64)}
+    psi = tuning.coordinates(objective, phi)
+    z = tuning.zeroth_order(objective, a * psi[K] ** 2)
+    eps = np.asarray(objective.batch.noise[K])[:4]
+    np.testing.assert_allclose(z[K], 2 * a * k * eps**2, rtol=1e-10)
+    np.testing.assert_array_equal(z["swing.apex_height"], 0.0)
+    unpaired = objective.replace(batch=objective.batch.replace(paired=False))
+    with pytest.raises(ValueError, match="paired batch"):
+        tuning.zeroth_order(unpaired, a * psi[K] ** 2)
+    for kind in ("zeroth", "mixed"):
+        with pytest.raises(ValueError, match="paired batch"):
+            tuning.estimate(unpaired, phi, tuning.Estimator(kind=kind), lambda o, p: None)
+    with pytest.raises(ValueError, match="unknown estimator kind"):
+        tuning.estimate(objective, phi, tuning.Estimator(kind="second"))
+
+
+def test_mix_weights_by_inverse_variance_and_drops_a_biased_pathwise_estimate():
+    rng = np.random.default_rng(1)
+    f = rng.normal(1.0, 0.1, size=(16, 2))
+    z = rng.normal(1.0, 1.0, size=(8, 2))
+    z[:, 1] = 0.0
+    g, info = tuning.mix({"x": jnp.asarray(f)}, {"x": jnp.asarray(z)}, 2.0)
+    s_f, s_z = f.var(axis=0, ddof=1) / 16, z.var(axis=0, ddof=1) / 8
+    a = s_z[0] / (s_f[0] + s_z[0])
+    assert abs(f[:, 0].mean() - z[:, 0].mean()) < 2 * np.sqrt(s_f[0] + s_z[0])
+    np.testing.assert_allclose(info["first_weight"]["x"], [a, 1.0], rtol=1e-12)
+    np.testing.assert_allclose(g["x"], [a * f[:, 0].mean() + (1 - a) * z[:, 0].mean(), f[:, 1].mean()], rtol=1e-12)
+    np.testing.assert_array_equal(info["biased"]["x"], [False, False])
+    far = f + 5.0
+    g, info = tuning.mix({"x": jnp.asarray(far)}, {"x": jnp.asarray(z)}, 2.0)
+    np.testing.assert_allclose(g["x"], [z[:, 0].mean(), far[:, 1].mean()], rtol=1e-12)
+    np.testing.assert_array_equal(info["biased"]["x"], [True, False])
+
+
+def test_estimate_of_each_kind_on_a_quadratic(task, setup, params):
+    """:func:`tuning.estimate` with a stand-in for the rollouts (``J_b = a k_b^2``, its exact pathwise
+    gradient ``2 a k_b``): the first-order kind averages the robots, the zeroth-order one the pairs, the
+    mixed one is :func:`tuning.mix` of the two."""
+    objective = _paired_objective(task, setup, params)
+    a = 3.0
+
+    def scores(psi):
+        return a * psi[K] ** 2 + 0.0 * psi["swing.apex_height"]
+
+    def gradients(obj, psi):
+        value = scores({p: x[:, 0] for p, x in psi.items()})
+        return (value, {"score": value}), {K: 2 * a * psi[K], "swing.apex_height": jnp.zeros_like(psi[K])}
+
+    phi = {K: jnp.asarray(0.05, jnp.float64), "swing.apex_height": jnp.asarray(-2.5, jnp.float64)}
+    psi = tuning.coordinates(objective, phi)
+    (_, _), first = tuning.estimate(objective, phi, tuning.Estimator(), gradients)
+    np.testing.assert_allclose(first[K], np.mean(2 * a * psi[K]), rtol=1e-12)
+    (_, aux), zeroth = tuning.estimate(objective, phi, tuning.Estimator(kind="zeroth"),
+                                       lambda obj, psi: (scores(psi), {"score": scores(psi)}))
+    np.testing.assert_allclose(zeroth[K], np.mean(aux["zeroth_grads"][K]), rtol=1e-12)
+    (_, aux), mixed = tuning.estimate(objective, phi, tuning.Estimator(kind="mixed"), gradients)
+    expected, _ = tuning.mix(aux["robot_grads"], aux["zeroth_grads"], 2.0)
+    np.testing.assert_allclose(mixed[K], expected[K], rtol=1e-12)
+    assert not bool(aux["biased"][K])
+
+
 def test_weights_and_windows_are_checked(task, setup, params):
     with pytest.raises(ValueError, match="non-negative"):
         tuning.make_weights(fall_cost=-1.0)
@@ -310,6 +397,28 @@ def test_the_last_windows_gradient_is_the_derivative_of_the_score(train, program
     np.testing.assert_allclose(grad, fd, rtol=0.1)
 
 
+def test_the_zeroth_order_and_mixed_estimates_through_the_closed_loop(task, params, setup, train, program):
+    """A paired batch of the training batch's sizes through the same compiled program (the batch's
+    ``paired`` flag is static, so it is cleared for the call): finite float64 estimates, the pair's
+    central difference along its draw, and the mix of the two estimates (one pair: no spread, so the
+    zeroth-order one alone)."""
+    paired = tuning_tasks.objective(task, params, tuning.parse_leaves(K, params), seed=task.train_seed,
+                                    n_robots=N_ROBOTS, paired=True)
+    unflagged = paired.replace(batch=paired.batch.replace(paired=False))
+    phi = {K: jnp.asarray(0.03, jnp.float64)}
+    (scores, _), grads = program(unflagged, tuning.window_points(unflagged, phi, WINDOW))
+    z = tuning.zeroth_order(paired, scores)
+    scores = np.asarray(scores)
+    sigma = float(paired.smoothing[K])
+    assert sigma > 0 and np.all(np.isfinite(scores)) and scores[0] != scores[1]
+    eps = float(paired.batch.noise[K][0])
+    np.testing.assert_allclose(z[K], [(scores[0] - scores[1]) / 2 * eps / sigma], rtol=1e-12)
+    _, info = tuning.combine(grads, float("inf"))
+    assert np.all(np.isfinite(info["robot_grads"][K]))
+    g, mixed = tuning.mix(info["robot_grads"], z, 2.0)
+    assert float(mixed["first_weight"][K]) == 0.0 and float(g[K]) == pytest.approx(float(z[K][0]), rel=1e-12)
+
+
 # ---------------------------------------------------------------- the command line (a subprocess, float32)
 
 
@@ -325,7 +434,7 @@ def test_jaxmpc_tune_task_tunes_on_the_training_batch_and_reports_the_held_out_o
     assert "Traceback" not in proc.stderr
     figures = json.loads((out / "tune.json").read_text())
     assert figures["task"] == TASK and figures["dtype"] == "float32"
-    assert figures["estimator"] == dict(window=WINDOW, clip=float("inf"))
+    assert figures["estimator"] == dict(window=WINDOW, clip=float("inf"), kind="first")
     grads = [e["grad"][K] for e in figures["history"]]
     assert len(grads) == 2 and np.all(np.isfinite(grads))
     assert [e["nonfinite_windows"] for e in figures["history"]] == [0, 0]
@@ -346,3 +455,23 @@ def test_jaxmpc_tune_task_tunes_on_the_training_batch_and_reports_the_held_out_o
     other[other.index("--window") + 1] = "25"
     proc = jaxmpc(other, env, tmp_path, check=False)
     assert proc.returncode == 2 and "window" in proc.stderr and "differ" in proc.stderr, proc.stderr
+
+
+def test_jaxmpc_tune_task_with_the_zeroth_order_estimator(tmp_path):
+    """``--gradient zeroth`` in float32: the objective's program alone (no reverse pass), a paired training
+    batch, finite estimates; ``--gradient`` without a task is refused."""
+    from test_commands import jaxmpc
+
+    env = dict(os.environ, JAXMPC_CACHE="off", PYTHONUNBUFFERED="1")
+    out = tmp_path / "tune"
+    argv = ["tune", "--task", TASK, "--duration", str(DURATION), "--robots", "4", "--held-out", "0",
+            "--window", str(WINDOW), "--gradient", "zeroth", "--steps", "1", "--no-progress", "--out", str(out)]
+    proc = jaxmpc(argv, env, tmp_path)
+    assert "Traceback" not in proc.stderr
+    figures = json.loads((out / "tune.json").read_text())
+    assert figures["estimator"]["kind"] == "zeroth" and figures["dtype"] == "float32"
+    grads = [e["grad"][K] for e in figures["history"]]
+    assert len(grads) == 2 and np.all(np.isfinite(grads)) and any(g != 0 for g in grads), grads
+    assert "zeroth-order" in proc.stdout + proc.stderr
+    proc = jaxmpc(["tune", "--gradient", "zeroth", "--steps", "0"], env, tmp_path, check=False)
+    assert proc.returncode == 2 and "--gradient applies only with --task" in proc.stderr, proc.stderr

@@ -38,7 +38,12 @@ OBJECTIVE_DEFAULTS = dict(robots=8, duration=1.0, start=0.0, gait="walking_trot"
                           energy_weight=0.0, friction=1.0)
 """The defaults of the options that describe the default objective's robots (a task draws its own; of these
 only ``--robots`` and ``--duration`` apply to it, with the task's defaults)."""
-_TASK_ONLY = ("held_out",)
+_TASK_ONLY = ("held_out", "gradient")
+
+
+def tuning_kinds():
+    """The gradient estimators' kinds (:data:`sims.tuning.ESTIMATOR_KINDS`), without importing the simulator."""
+    return ("first", "zeroth", "mixed")
 
 
 def add_arguments(parser):
@@ -93,6 +98,10 @@ def add_arguments(parser):
     parser.add_argument("--clip", type=argtypes.positive_float, default=None,
                         help="gradient estimator: largest norm of one robot's gradient in one window (default: a "
                         "task's; without a task, the exact gradient)")
+    parser.add_argument("--gradient", choices=tuning_kinds(), default=None,
+                        help="with --task: the gradient estimator, first (pathwise, through the windows), zeroth "
+                        "(zeroth-order, from antithetic pairs of one scenario each) or mixed (both from the same "
+                        "rollouts, by inverse variance, zeroth-order where they disagree); default first")
     parser.add_argument("--held-out", type=argtypes.at_least(int, 0), default=None, metavar="N",
                         help="with --task: robots of the held-out batch, even, 0 for none (default: the task's)")
     parser.add_argument("--sweep", type=argtypes.at_least(int, 2), default=None, metavar="N",
@@ -165,7 +174,7 @@ def _start_point(args, params, leaves):
 _RECORDED = ("leaves", "init", "optimizer", "lr", "robots", "duration", "start", "gait", "vx", "vy", "wz",
              "base_velocity_std", "velocity_weights", "height_weight", "energy_weight", "smoothing", "friction", "seed",
              "dtype")
-_ADDED = dict(task=None, window=None, clip=None, held_out=None, robot="solo12", estimator="perfect")
+_ADDED = dict(task=None, window=None, clip=None, held_out=None, robot="solo12", estimator="perfect", gradient=None)
 """Settings recorded after the first tuning folders, each with the value runs had before it existed: left
 out of the record at that value, so those folders stay resumable (:class:`sims.runner.Folder`'s
 ``optional``)."""
@@ -233,10 +242,12 @@ def _objectives(args, params, leaves):
     n_mpc, _ = tuning.mpc_steps(params, task.duration)
     if window and n_mpc % window:
         raise ValueError(f"--window {window} must divide the rollout's {n_mpc} MPC steps (--duration {task.duration:g})")
-    estimator = tuning.Estimator(clip=task.clip if args.clip is None else args.clip, window=window)
+    estimator = tuning.Estimator(clip=task.clip if args.clip is None else args.clip, window=window,
+                                 kind=args.gradient or "first").check()
     smoothing = dict(args.smoothing) if args.smoothing else None
     objective = tuning_tasks.objective(task, params, leaves, seed=args.seed, n_robots=args.robots,
-                                       smoothing=smoothing, estimator=args.estimator)
+                                       smoothing=smoothing, estimator=args.estimator,
+                                       paired=estimator.kind != "first")
     held_out = None
     if args.held_out:
         held_out = tuning_tasks.objective(task, params, leaves, seed=task.held_out_seed, n_robots=args.held_out,
@@ -301,6 +312,11 @@ def run(args) -> dict:
             executable, compile_s = compilation.compiled(_JIT["value_and_grad"], objective, phi0,
                                                          what=f"the tuning gradient ({size})")
             gradient = functools.partial(executable, objective)
+        elif estimator.kind == "zeroth":
+            executable, compile_s = compilation.compiled(
+                _JIT["robot_loss"], objective, tuning.coordinates(objective, phi0),
+                what=f"the tuning objective's robots ({size}, zeroth-order estimate)")
+            gradient = functools.partial(_estimate, objective, estimator, executable)
         else:
             executable, compile_s = compilation.compiled(
                 _JIT["window_gradients"], objective, tuning.window_points(objective, phi0, estimator.window),
@@ -358,7 +374,8 @@ def run(args) -> dict:
         task=args.task, leaves=list(leaves.paths), log=list(leaves.log), optimizer=args.optimizer, lr=args.lr,
         steps=args.steps, robots=args.robots, duration=args.duration, dtype=args.dtype,
         device=jax.devices()[0].platform, devices=int(objective.mesh.devices.size), resumed_at=start,
-        estimator=None if estimator is None else dict(window=estimator.window, clip=float(estimator.clip)),
+        estimator=None if estimator is None else dict(window=estimator.window, clip=float(estimator.clip),
+                                                       kind=estimator.kind),
         initial=dict(loss=rows[0]["loss"], values=values(rows[0])),
         final=dict(loss=rows[-1]["loss"], values=values(rows[-1])),
         best=dict(loss=best["loss"], values=values(best), step=int(best["step"])),
@@ -387,8 +404,7 @@ def run(args) -> dict:
         ("task", args.task or "(none: constant commands)"),
         ("leaves", ", ".join(("log:" if lg else "") + p for p, lg in zip(leaves.paths, leaves.log))),
         ("robots x duration", f"{size}, {figures['device']}, split over {figures['devices']} device(s)"),
-        ("gradient", "exact (reverse mode)" if estimator is None else
-         f"estimator: windows of {estimator.window} MPC steps, clip {float(estimator.clip):g}"),
+        ("gradient", "exact (reverse mode)" if estimator is None else _describe(estimator)),
         ("compile time [s]", f"{compile_s:.1f}"),
         ("wall time [s]", f"{wall_s:.1f} for {len(history)} gradient evaluations"
                           + (f" (resumed at step {start})" if start else "")),
@@ -420,6 +436,14 @@ def _scored(value, aux, i) -> dict:
                 tracking=float(np.mean(aux["tracking"][i])), fall_fraction=float(np.mean(aux["fall_fraction"][i])))
 
 
+def _describe(estimator) -> str:
+    """The summary's line on the gradient estimator."""
+    pathwise = f"windows of {estimator.window} MPC steps, clip {float(estimator.clip):g}"
+    return {"first": f"estimator: pathwise, {pathwise}",
+            "zeroth": "estimator: zeroth-order, from the antithetic pairs of one scenario each",
+            "mixed": f"estimator: mixed, pathwise ({pathwise}) and zeroth-order by inverse variance"}[estimator.kind]
+
+
 def _estimate(objective, estimator, executable, phi):
     from sims import tuning
 
@@ -436,8 +460,8 @@ def _blank_entry(leaves, phi, estimator=None):
 
 
 class _Jitted(dict):
-    """``tuning.value_and_grad``, ``tuning.window_gradients`` (window and truncation static) and
-    ``tuning.sweep`` jitted, on first use (nothing is jitted at import)."""
+    """``tuning.value_and_grad``, ``tuning.window_gradients`` (window and truncation static),
+    ``tuning.robot_loss`` and ``tuning.sweep`` jitted, on first use (nothing is jitted at import)."""
 
     def __missing__(self, name):
         import jax
