@@ -688,10 +688,14 @@ class Estimator:
     bias_z: jnp.ndarray = 2.0
 
     def check(self):
-        """Raises ValueError for an unknown kind or a non-positive threshold."""
+        """Raises ValueError for an unknown kind or a non-positive threshold (a traced one is not read)."""
         if self.kind not in ESTIMATOR_KINDS:
             raise ValueError(f"unknown estimator kind {self.kind!r}; choose one of {', '.join(ESTIMATOR_KINDS)}")
-        if not float(self.bias_z) > 0:
+        try:
+            bias_z = float(self.bias_z)
+        except TypeError:
+            return self
+        if not bias_z > 0:
             raise ValueError(f"bias_z must be positive, got {self.bias_z}")
         return self
 

@@ -205,6 +205,8 @@ def test_zeroth_order_of_a_quadratic_is_its_pairs_central_differences(task, setu
             tuning.estimate(unpaired, phi, tuning.Estimator(kind=kind), lambda o, p: None)
     with pytest.raises(ValueError, match="unknown estimator kind"):
         tuning.estimate(objective, phi, tuning.Estimator(kind="second"))
+    with pytest.raises(ValueError, match="bias_z must be positive"):
+        tuning.estimate(objective, phi, tuning.Estimator(kind="mixed", bias_z=0.0))
 
 
 def test_mix_weights_by_inverse_variance_and_drops_a_biased_pathwise_estimate():
