@@ -44,6 +44,7 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 from jaxmpc import argtypes  # noqa: E402
+from sims import catalog  # noqa: E402
 
 PARTS = ("gradient", "sweep", "tune1d", "many")
 ESTIMATORS = ("truncated", "exact")
@@ -64,7 +65,7 @@ def build_parser():
     p.add_argument("--dtype", choices=("float32", "float64"), default="float64", help="dtype (default float64)")
     p.add_argument("--window", type=int, default=None, help="estimator window [MPC steps] (default: the task's)")
     p.add_argument("--clip", type=float, default=float("inf"), help="estimator clip norm (default inf)")
-    p.add_argument("--tune-estimator", choices=("first", "zeroth", "mixed"), default="first",
+    p.add_argument("--tune-estimator", choices=tuple(catalog.GRADIENT_ESTIMATORS), default="first",
                    help="the gradient estimator of tune1d and many (sims.tuning.Estimator's kind; zeroth and mixed "
                         "train on antithetic pairs of one scenario each; default first)")
     p.add_argument("--sigma-k", type=float, default=0.01, help="smoothing sigma of k [s] (default 0.01)")

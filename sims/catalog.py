@@ -7,10 +7,12 @@ Public names:
   PUSH_WINDOW, PUSH_DURATION   when a push starts and how long it lasts, by default.
   BENCHMARKS            ``jaxmpc bench NAME``: what each measures.
   TUNING_TASKS          ``jaxmpc tune --task NAME``: what each task's robots do (:mod:`sims.tuning_tasks`).
+  GRADIENT_ESTIMATORS   ``jaxmpc tune --task NAME --gradient KIND``: the tuning gradient's estimators
+                        (:class:`sims.tuning.Estimator`).
 """
 
 __all__ = ["DISTURBANCES", "DEFAULT_DISTURBANCES", "MODEL_ERRORS", "PUSH_WINDOW", "PUSH_DURATION", "BENCHMARKS",
-           "TUNING_TASKS"]
+           "TUNING_TASKS", "GRADIENT_ESTIMATORS"]
 
 DISTURBANCES = {
     "push": "impulse [N s] on the base, horizontal, in a random direction",
@@ -60,3 +62,10 @@ TUNING_TASKS = {
                      "cost per fallen step",
 }
 """``jaxmpc tune --task NAME`` -> what the task's robots do and how they are scored."""
+
+GRADIENT_ESTIMATORS = {
+    "first": "pathwise, through the truncated back-propagation windows",
+    "zeroth": "zeroth-order, from antithetic pairs of robots on one scenario each",
+    "mixed": "both from the same rollouts, by inverse variance, zeroth-order alone where they disagree",
+}
+"""The kinds of :class:`sims.tuning.Estimator`, with what each estimates the gradient from."""

@@ -64,7 +64,7 @@ from jaxmpc import gait as gaits
 from jaxmpc import joystick, parallel, pytree, spatial
 from jaxmpc.params import Params
 from jaxmpc.pytree import path_mask, pytree_dataclass, static_field
-from sims import closed_loop
+from sims import catalog, closed_loop
 
 __all__ = [
     "get_leaf",
@@ -640,8 +640,9 @@ sweep = jax.vmap(loss, in_axes=(None, 0))
 ``phis`` (leaves with a leading axis), all in one parallel batch."""
 
 
-ESTIMATOR_KINDS = ("first", "zeroth", "mixed")
-"""The :class:`Estimator`'s kinds: pathwise (first-order), zeroth-order, and their mix."""
+ESTIMATOR_KINDS = tuple(catalog.GRADIENT_ESTIMATORS)
+"""The :class:`Estimator`'s kinds: pathwise (first-order), zeroth-order, and their mix
+(:data:`sims.catalog.GRADIENT_ESTIMATORS`)."""
 
 
 @pytree_dataclass
@@ -780,6 +781,11 @@ def combine(grads: dict, clip):
     return g, info
 
 
+def _check_paired(objective: Objective, kind: str):
+    if not objective.batch.paired:
+        raise ValueError(f"the {kind} estimator needs a paired batch (robot b + n/2 in robot b's scenario)")
+
+
 def zeroth_order(objective: Objective, scores):
     """The zeroth-order estimate of the smoothed objective's gradient from each antithetic pair.
 
@@ -800,8 +806,7 @@ def zeroth_order(objective: Objective, scores):
     Raises:
       ValueError: for an unpaired batch.
     """
-    if not objective.batch.paired:
-        raise ValueError("the zeroth-order estimator needs a paired batch (robot b + n/2 in robot b's scenario)")
+    _check_paired(objective, "zeroth-order")
     half = scores.shape[0] // 2
     diff = (scores[:half] - scores[half:]) / 2
     diff = jnp.where(jnp.isfinite(diff), diff, 0.0)
@@ -873,8 +878,9 @@ def estimate(objective: Objective, phi: dict, estimator: Estimator, gradients=No
         kinds, an unpaired batch.
     """
     estimator.check()
-    if estimator.kind != "first" and not objective.batch.paired:
-        raise ValueError(f"the {estimator.kind} estimator needs a paired batch (robot b + n/2 in robot b's scenario)")
+    if estimator.kind != "first":
+        # Before the rollouts, not after them in zeroth_order.
+        _check_paired(objective, estimator.kind)
     if estimator.kind == "zeroth":
         if gradients is None:
             gradients = robot_loss

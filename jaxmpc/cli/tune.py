@@ -41,11 +41,6 @@ only ``--robots`` and ``--duration`` apply to it, with the task's defaults)."""
 _TASK_ONLY = ("held_out", "gradient")
 
 
-def tuning_kinds():
-    """The gradient estimators' kinds (:data:`sims.tuning.ESTIMATOR_KINDS`), without importing the simulator."""
-    return ("first", "zeroth", "mixed")
-
-
 def add_arguments(parser):
     """Command-line options of ``jaxmpc tune``."""
     nonneg = argtypes.at_least(float, 0.0)
@@ -98,10 +93,10 @@ def add_arguments(parser):
     parser.add_argument("--clip", type=argtypes.positive_float, default=None,
                         help="gradient estimator: largest norm of one robot's gradient in one window (default: a "
                         "task's; without a task, the exact gradient)")
-    parser.add_argument("--gradient", choices=tuning_kinds(), default=None,
-                        help="with --task: the gradient estimator, first (pathwise, through the windows), zeroth "
-                        "(zeroth-order, from antithetic pairs of one scenario each) or mixed (both from the same "
-                        "rollouts, by inverse variance, zeroth-order where they disagree); default first")
+    parser.add_argument("--gradient", choices=tuple(sim_catalog.GRADIENT_ESTIMATORS), default=None,
+                        help="with --task: the gradient estimator, "
+                        + "; ".join(f"{k}: {v}" for k, v in sim_catalog.GRADIENT_ESTIMATORS.items())
+                        + " (default first)")
     parser.add_argument("--held-out", type=argtypes.at_least(int, 0), default=None, metavar="N",
                         help="with --task: robots of the held-out batch, even, 0 for none (default: the task's)")
     parser.add_argument("--sweep", type=argtypes.at_least(int, 2), default=None, metavar="N",
