@@ -197,6 +197,43 @@ def test_ruiz_equilibrates_the_kkt_matrix():
     assert np.abs(P).max(axis=0).max() / np.abs(P).max(axis=0).min() > 1e5
 
 
+def _ruiz_reference(P, q, A, passes):
+    """OSQP's Ruiz passes in NumPy (float64), every pass run."""
+    def limit(v):
+        return np.where(v < scaling.MIN_SCALING, 1.0, np.minimum(v, scaling.MAX_SCALING))
+
+    D, E, c = np.ones(P.shape[0]), np.ones(A.shape[0]), 1.0
+    for _ in range(passes):
+        d = 1 / np.sqrt(limit(np.maximum(np.abs(P).max(axis=0), np.abs(A).max(axis=0))))
+        e = 1 / np.sqrt(limit(np.abs(A).max(axis=1)))
+        P, A, q = d[:, None] * P * d[None, :], e[:, None] * A * d[None, :], d * q
+        gamma = 1 / limit(max(np.abs(P).max(axis=0).mean(), np.abs(q).max()))
+        P, q = gamma * P, gamma * q
+        D, E, c = D * d, E * e, c * gamma
+    return D, E, c
+
+
+def test_ruiz_matches_every_pass_run_and_stops_at_a_fixed_point():
+    rng = np.random.default_rng(7)
+    P, q, A, _, _ = problems.feasible(rng, 8, 12, 2)
+    wide = P * np.outer(np.logspace(-3, 3, 8), np.logspace(-3, 3, 8)), q, A * np.logspace(-2, 2, 12)[:, None]
+    # Column norms below MIN_SCALING everywhere (the condensed MPC's case): only the cost scale moves.
+    tiny = 1e-6 * P, 3 * q, 1e-5 * A
+    one = jax.jit(lambda P, q, A: scaling.ruiz(Dense(P), q, Dense(A), 10))
+    for P_, q_, A_ in (wide, tiny):
+        sc = one(*(jnp.asarray(v) for v in (P_, q_, A_)))
+        for got, want in zip((sc.D, sc.E, sc.c), _ruiz_reference(P_, q_, A_, 10)):
+            np.testing.assert_allclose(got, want, rtol=1e-12)
+    sc = scaling.ruiz(Dense(jnp.asarray(tiny[0])), jnp.asarray(tiny[1]), Dense(jnp.asarray(tiny[2])), 10)
+    assert np.all(np.asarray(sc.D) == 1) and np.all(np.asarray(sc.E) == 1) and float(sc.c) != 1
+    # Under vmap each member keeps its own factors: the one at a fixed point stops, the other goes on.
+    batch = [jnp.asarray(np.stack([a, b])) for a, b in zip(wide, tiny)]
+    sb = jax.vmap(one)(*batch)
+    for i, member in enumerate((wide, tiny)):
+        for got, want in zip((sb.D[i], sb.E[i], sb.c[i]), _ruiz_reference(*member, 10)):
+            np.testing.assert_allclose(got, want, rtol=1e-12)
+
+
 def _staged_problem(rng, stages=6, s=4, r=5):
     """A random staged QP (block-diagonal P, block-bidiagonal A) with a
     feasible point and equality rows."""

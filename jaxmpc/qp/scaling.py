@@ -60,7 +60,14 @@ def apply_scaling(s: Scaling, P, q, A, l, u):
 
 
 def ruiz(P, q, A, passes):
-    """Ruiz equilibration of ``(P, q, A)`` with ``passes`` passes.
+    """Ruiz equilibration of ``(P, q, A)`` with at most ``passes`` passes.
+
+    A pass whose factors are all exactly one leaves the problem as it was, so
+    every later pass would repeat it: the loop stops there, with the factors
+    ``passes`` passes give, bit for bit. That is the rule rather than the
+    exception for problems whose column norms fall below :data:`MIN_SCALING`
+    (left unscaled): the condensed MPC's at the seed's ``w_f = 1e-5`` stops
+    after its second pass, which only checks the first's cost scale.
 
     The factors are computed without gradient (the solution does not depend
     on them), so differentiating through the scaled problem differentiates
@@ -73,8 +80,8 @@ def ruiz(P, q, A, passes):
     m = A.shape[0]
     P, q, A = (lax.stop_gradient(v) for v in (P, q, A))
 
-    def one_pass(_, carry):
-        Ps, qs, As, s = carry
+    def one_pass(carry):
+        k, Ps, qs, As, s, _ = carry
         col = jnp.maximum(Ps.abs_col_max(), As.abs_col_max())
         d = 1.0 / jnp.sqrt(_limit(col))
         e = 1.0 / jnp.sqrt(_limit(As.abs_row_max()))
@@ -84,7 +91,8 @@ def ruiz(P, q, A, passes):
         cost = jnp.maximum(jnp.mean(Ps.abs_col_max()), jnp.max(jnp.abs(qs)))
         gamma = 1.0 / _limit(cost)
         Ps = Ps.scale(gamma * jnp.ones_like(d), jnp.ones_like(d))
-        return Ps, gamma * qs, As, Scaling(D=s.D * d, E=s.E * e, c=s.c * gamma)
+        changed = jnp.any(d != 1) | jnp.any(e != 1) | (gamma != 1)
+        return k + 1, Ps, gamma * qs, As, Scaling(D=s.D * d, E=s.E * e, c=s.c * gamma), changed
 
-    init = (P, q, A, identity_scaling(n, m, q.dtype))
-    return lax.fori_loop(0, passes, one_pass, init)[3]
+    init = (jnp.zeros((), jnp.int32), P, q, A, identity_scaling(n, m, q.dtype), jnp.ones((), bool))
+    return lax.while_loop(lambda c: (c[0] < passes) & c[5], one_pass, init)[4]
