@@ -17,7 +17,7 @@ Public names:
   ROBOTS              the quadrupeds (:data:`jaxmpc.robots.ROBOTS`).
 """
 
-__all__ = ["GAITS", "PROFILES", "STATE_WEIGHT_SETS", "SIMULATORS", "ESTIMATORS", "DTYPES", "ROBOTS"]
+__all__ = ["GAITS", "PROFILES", "STATE_WEIGHT_SETS", "SIMULATORS", "ESTIMATORS", "DTYPES", "ROBOTS", "DISPATCH"]
 
 GAITS = ("walking_trot", "trot", "pacing", "bounding", "walk", "static")
 """The gait library (REFERENCE.md section 2): walking trot (eq. 18), trot, pacing, bounding, walk
@@ -39,6 +39,10 @@ complementary filter on the IMU and the joint encoders."""
 
 DTYPES = ("float32", "float64")
 """Floating dtypes: float32 (the GPU's) and float64 (reference comparisons)."""
+
+DISPATCH = ("async", "sync")
+"""JAX's CPU dispatch: ``async`` (its default: computations run on a worker thread) or ``sync`` (on the
+calling thread; ``jax_cpu_enable_async_dispatch`` off, set before JAX starts)."""
 
 ROBOTS = ("solo12", "go2")
 """The quadrupeds of example-robot-data the controller drives: Solo12 (the seed's) and Unitree Go2."""

@@ -20,6 +20,8 @@ Public names:
   CACHE_DIR_ENV, CACHE_SWITCH_ENV    the environment variables above.
   default_cache_dir()                the folder the cache uses by default.
   enable_persistent_cache(path)      turn JAX's persistent cache on (or not).
+  cpu_dispatch()                     JAX's CPU dispatch in this process, async or sync.
+  check_dispatch(wanted)             raise unless it is ``wanted``.
   notice(what, after)                the compile notice, as a context manager.
   compiled(jitted, *args, what)      ``(executable, seconds)``, cached per process.
 """
@@ -33,7 +35,8 @@ import time
 import jax
 import numpy as np
 
-__all__ = ["CACHE_DIR_ENV", "CACHE_SWITCH_ENV", "default_cache_dir", "enable_persistent_cache", "notice", "compiled"]
+__all__ = ["CACHE_DIR_ENV", "CACHE_SWITCH_ENV", "default_cache_dir", "enable_persistent_cache", "cpu_dispatch", "check_dispatch",
+           "notice", "compiled"]
 
 CACHE_DIR_ENV = "JAXMPC_CACHE_DIR"
 """Environment variable naming the persistent cache's folder."""
@@ -69,6 +72,19 @@ def enable_persistent_cache(path: str = None):
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
     return path
+
+
+def cpu_dispatch() -> str:
+    """JAX's CPU dispatch in this process: ``"async"`` (its default) or ``"sync"``."""
+    return "async" if jax.config.read("jax_cpu_enable_async_dispatch") else "sync"
+
+
+def check_dispatch(wanted: str):
+    """Raise ``ValueError`` unless JAX dispatches as ``wanted`` (``"async"`` or ``"sync"``): the setting
+    takes effect only before JAX starts, which the command line sees to."""
+    if wanted != cpu_dispatch():
+        raise ValueError(f"--dispatch {wanted} must be chosen before JAX starts (this JAX dispatches {cpu_dispatch()}): "
+                         "the command line does so")
 
 
 @contextlib.contextmanager

@@ -112,7 +112,7 @@ def test_the_catalog_names_what_the_library_implements():
     assert bench_cli.KKT_BACKENDS == tuple(qp.settings.KKT_BACKENDS)
     assert bench_cli.QP_SOURCES == bench_qp.SOURCES and bench_cli.QP_FORMS == bench_qp.FORMS
     assert bench_cli.RBD_FUNCTIONS == bench_rbd.FUNCTIONS and bench_cli.RBD_DEVICES == bench_rbd.DEVICE_CHOICES
-    assert bench_cli.RBD_ROBOTS == tuple(bench_rbd.ROBOTS) and bench_cli.DISPATCH == bench_rbd.DISPATCH_CHOICES
+    assert bench_cli.RBD_ROBOTS == tuple(bench_rbd.ROBOTS)
     assert bench_cli.H100_BANDWIDTH_GBS == bench_qp.H100_BANDWIDTH_GBS
     assert bench_cli.DEFAULT_COMPACTION == qp.Settings().compaction
     assert disturbances.KINDS is sims_catalog.DISTURBANCES

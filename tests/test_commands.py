@@ -204,8 +204,9 @@ def test_benchmarks_print_their_tables(env, tmp_path):
     rollout = jaxmpc(["bench", "rollout", "--batch", "1", "--seconds", "0.04", "--repeats", "1", "--estimator",
                       "complementary", "--out", "r.jsonl"], env, tmp_path)
     assert "bare physics [steps/s]" in rollout.stdout and "complementary" in rollout.stdout
+    assert "sync CPU dispatch" in rollout.stdout
     rows = [json.loads(line) for line in (tmp_path / "r.jsonl").read_text().splitlines()]
-    assert [r["estimator"] for r in rows] == ["complementary"]
+    assert [(r["estimator"], r["dispatch"]) for r in rows] == [("complementary", "sync")]
     robust = jaxmpc(["bench", "robustness", "--disturbance", "lateral_push=0,1", "--disturbance", "sensor_noise=1",
                      "--estimator", "complementary", "--seeds", "1", "--duration", "0.4", "--t-start", "0.1",
                      "--t-ramp", "0.2", "--push-window", "0.2,0.2", "--chunk", "2", "--out", "rb", "--no-progress"],

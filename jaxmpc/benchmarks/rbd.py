@@ -23,14 +23,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxmpc import assets, rbd, robots
+from jaxmpc import assets, compilation, rbd, robots
 from jaxmpc import tables
 
-__all__ = ["FUNCTIONS", "ROBOTS", "DISPATCH_CHOICES", "run"]
+__all__ = ["FUNCTIONS", "ROBOTS", "run"]
 
 FUNCTIONS = ("rnea", "crba", "feet_jacobians")
 DEVICE_CHOICES = ("all", "cpu", "gpu")
-DISPATCH_CHOICES = ("async", "sync")
 
 ROBOTS = {
     **{name: (r.urdf, r.feet) for name, r in robots.ROBOTS.items()},
@@ -151,10 +150,7 @@ def run(args) -> dict:
     Raises:
       ValueError: ``--dispatch`` differs from the running JAX's, or a device is missing.
     """
-    dispatch = "async" if jax.config.read("jax_cpu_enable_async_dispatch") else "sync"
-    if args.dispatch != dispatch:
-        raise ValueError(f"--dispatch {args.dispatch} must be chosen before JAX starts (this JAX dispatches {dispatch}): "
-                         "the command line does so")
+    compilation.check_dispatch(args.dispatch)
     dtype = jnp.float32 if args.dtype == "float32" else jnp.float64
     devices = _devices(args.device)
     import pinocchio as pin

@@ -18,8 +18,8 @@ simulator, so ``--help`` answers at once; a subcommand imports what it needs
 when it runs. At start-up the command line turns on JAX's persistent
 compilation cache (:func:`jaxmpc.compilation.enable_persistent_cache`;
 ``JAXMPC_CACHE=off`` turns it off), ``--dtype float64`` turns on JAX's
-64-bit mode and ``bench rbd --dispatch sync`` JAX's synchronous CPU
-dispatch: the only global settings, made here, before JAX starts, and
+64-bit mode and ``--dispatch sync`` (``bench rbd``, ``bench rollout``) JAX's
+synchronous CPU dispatch: the only global settings, made here, before JAX starts, and
 nowhere in the library.
 """
 

@@ -30,8 +30,6 @@ RBD_DEVICES = ("all", "cpu", "gpu")
 """Devices ``bench rbd`` times on."""
 RBD_ROBOTS = ("solo12", "go2", "anymal_c", "go1")
 """Robots ``bench rbd`` times (:data:`jaxmpc.benchmarks.rbd.ROBOTS`)."""
-DISPATCH = ("async", "sync")
-"""JAX's CPU dispatch: ``async`` (its default: computations run on a worker thread) or ``sync``."""
 H100_BANDWIDTH_GBS = 3350.0
 """H100 SXM HBM3 bandwidth [GB/s], the floor's default."""
 DEFAULT_COMPACTION = 16
@@ -96,9 +94,7 @@ def _rbd_arguments(parser):
     parser.add_argument("--seed", type=int, default=0, help="seed of the random states (default 0)")
     parser.add_argument("--robots", type=argtypes.names(RBD_ROBOTS), default=["solo12", "go2"],
                         help=f"comma-separated robots: {', '.join(RBD_ROBOTS)} (default solo12,go2)")
-    parser.add_argument("--dispatch", type=argtypes.choice(DISPATCH, "dispatch"), default="async",
-                        help="JAX's CPU dispatch: async (JAX's default: computations run on a worker thread) or sync "
-                             "(on the calling thread: the batch-1 latency without the hand-over) (default async)")
+    options.dispatch(parser, "async", "the batch-1 latency without the hand-over")
     options.json(parser)
 
 
@@ -112,6 +108,8 @@ def _rollout_arguments(parser):
     options.robot(parser)
     parser.add_argument("--cpu-mujoco", action="store_true",
                         help="also time one robot on CPU MuJoCo with the controller on the CPU")
+    options.dispatch(parser, "sync", "a one-robot loop's per-step call hands over in about half the time; a batched "
+                                     "rollout is one call either way")
     parser.add_argument("--estimator", type=argtypes.choice(catalog.ESTIMATORS, "estimator"), nargs="+",
                         default=list(catalog.ESTIMATORS), metavar="NAME",
                         help=f"state estimators timed, each in its own row: {', '.join(catalog.ESTIMATORS)} "
@@ -224,6 +222,9 @@ def _run_rollout(args):
 
     from sims import benchmark
 
+    from jaxmpc import compilation
+
+    compilation.check_dispatch(args.dispatch)
     dtype = jnp.float64 if args.dtype == "float64" else jnp.float32
     if args.out:
         os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
@@ -234,7 +235,7 @@ def _run_rollout(args):
                  for e in args.estimator]
     rows, table = [], []
     for label, batch, job in jobs:
-        row = job()
+        row = dict(job(), dispatch=args.dispatch)
         rows.append(row)
         if args.out:
             with open(args.out, "a") as f:
@@ -242,7 +243,8 @@ def _run_rollout(args):
         table.append({"batch": label, "estimator": row["estimator"], "closed loop [steps/s]": row["closed_loop_steps_per_s"],
                       "bare physics [steps/s]": row["physics_steps_per_s"], "ratio": row["ratio"],
                       "RTF per robot": row["real_time_factor"] / batch})
-    tables.print_table(table, title=f"closed loop against bare physics ({args.robot}, {args.dtype}, {rows[0]['device']})")
+    tables.print_table(table, title=f"closed loop against bare physics ({args.robot}, {args.dtype}, {rows[0]['device']}, "
+                                    f"{args.dispatch} CPU dispatch)")
     return dict(rows=rows)
 
 

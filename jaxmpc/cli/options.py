@@ -2,7 +2,7 @@
 
 from jaxmpc import argtypes, catalog
 
-__all__ = ["robot", "gait", "estimator", "dtype", "friction", "mpc_weights", "chunks", "progress", "json"]
+__all__ = ["robot", "gait", "estimator", "dtype", "friction", "mpc_weights", "chunks", "progress", "json", "dispatch"]
 
 
 def robot(parser):
@@ -60,3 +60,10 @@ def json(parser):
     """``--json PATH``."""
     parser.add_argument("--json", type=argtypes.output_path(".json"), metavar="PATH",
                         help="also write the printed figures as JSON to PATH")
+
+
+def dispatch(parser, default, why):
+    """``--dispatch async|sync``: JAX's CPU dispatch, set by the command line before JAX starts."""
+    parser.add_argument("--dispatch", type=argtypes.choice(catalog.DISPATCH, "dispatch"), default=default,
+                        help=f"JAX's CPU dispatch: async (JAX's default: computations run on a worker thread) or sync "
+                             f"(on the calling thread: {why}) (default {default})")
