@@ -209,6 +209,14 @@ class WBCParams:
         controller acts), for a loop that redoes those rare steps with the
         fallback, outside the step it runs every period
         (:mod:`sims.mujoco_cpu`).
+      lapack: factor the active-set solves' matrices (the QP's 24 x 24
+        Hessian, the 44 x 44 Schur complement) with LAPACK's potrf and trsm
+        instead of the pure-JAX column loops (static). For one robot outside
+        ``vmap`` only: batched LAPACK kernels can deadlock on a 2-core CPU
+        under ``vmap`` with jax 0.10.2 (:mod:`jaxmpc.qp.linalg`). A step
+        whose matrix is not definite (the loops floor its pivots) then fails
+        its checks, as one the active set does not solve. The loop of
+        :mod:`sims.mujoco_cpu` turns it on in the step it runs every period.
     """
 
     posture_kp: jnp.ndarray = 10.0
@@ -228,6 +236,7 @@ class WBCParams:
     safety_v_limit: jnp.ndarray = 100.0
     safety_damping: jnp.ndarray = 0.1
     admm_fallback: bool = static_field(True)
+    lapack: bool = static_field(False)
 
 
 @pytree_dataclass

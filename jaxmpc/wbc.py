@@ -239,16 +239,24 @@ def friction_pyramid(mu):
     )
 
 
-def _spd_inverse(a):
-    """Inverse of a small symmetric positive definite matrix (pure-JAX Cholesky)."""
-    low, _ = linalg.chol_small(a)
-    inv = linalg.tri_inv_small(low)
+def _spd_inverse(a, lapack=False):
+    """Inverse of a small symmetric positive definite matrix (``lapack``: see :func:`_inverse_factor`)."""
+    inv = _inverse_factor(a, lapack=lapack)
     return inv.T @ inv
 
 
-def _inverse_factor(a, active=None):
-    """``L^{-1}`` of the Cholesky factor of an SPD matrix, ``a^{-1} = L^{-T} L^{-1}``
-    (``active``: see :func:`jaxmpc.qp.linalg.chol_small`)."""
+def _inverse_factor(a, active=None, lapack=False):
+    """``L^{-1}`` of the Cholesky factor of an SPD matrix, ``a^{-1} = L^{-T} L^{-1}``.
+
+    By default the pure-JAX loops of :mod:`jaxmpc.qp.linalg` (``active``: see
+    :func:`jaxmpc.qp.linalg.chol_small`), which floor the pivots of a
+    semidefinite matrix. ``lapack``: LAPACK's potrf and trsm on the whole
+    matrix, for one robot outside ``vmap`` (:attr:`WBCParams.lapack`); a
+    matrix that is not definite gives NaNs, which the callers' checks reject.
+    """
+    if lapack:
+        low = lax.linalg.cholesky(a, symmetrize_input=False)
+        return lax.linalg.triangular_solve(low, jnp.eye(a.shape[-1], dtype=a.dtype), left_side=True, lower=True)
     low, _ = linalg.chol_small(a, active=active)
     return linalg.tri_inv_small(low, active=active)
 
@@ -390,16 +398,17 @@ def _active_set(problem: Problem, z, y):
     return lower, upper
 
 
-def _kkt_system(problem: Problem, p_inv, active, masked=False):
+def _kkt_system(problem: Problem, p_inv, active, masked=False, lapack=False):
     """``solve(r_z, r_y)``: the solution of ``[P, A_s^T; A_s, -D] [z; y] = [r_z; r_y]``
     with ``A_s`` the rows ``active`` (``D = 1`` and ``y = 0`` on the others),
     through the Schur complement ``S = A_s P^{-1} A_s^T + D``; with ``As`` and
     ``d``. ``masked``: factor ``S`` over its active rows only (a loop as long
-    as the active set, not reverse-differentiable) instead of all 44."""
+    as the active set, not reverse-differentiable) instead of all 44;
+    ``lapack``: with LAPACK (:func:`_inverse_factor`)."""
     As = jnp.where(active[:, None], problem.A, 0)
     d = jnp.where(active, 0, 1).astype(problem.A.dtype)
     pinv_at = p_inv @ As.T
-    s_factor = _inverse_factor(As @ pinv_at + jnp.diag(d), active if masked else None)
+    s_factor = _inverse_factor(As @ pinv_at + jnp.diag(d), active if masked else None, lapack)
 
     def solve(r_z, r_y):
         pinv_r = p_inv @ r_z
@@ -409,13 +418,13 @@ def _kkt_system(problem: Problem, p_inv, active, masked=False):
     return solve, As, d
 
 
-def _kkt_solve(problem: Problem, p_inv, lower, upper, masked=False):
+def _kkt_solve(problem: Problem, p_inv, lower, upper, masked=False, lapack=False):
     """Minimiser of the QP with the rows ``lower | upper`` held at those bounds.
 
     Solves ``[P, A_s^T; A_s, -D] [z; y] = [-c; b_s]`` (:func:`_kkt_system`),
     plus one step of iterative refinement.
     """
-    solve, As, d = _kkt_system(problem, p_inv, lower | upper, masked)
+    solve, As, d = _kkt_system(problem, p_inv, lower | upper, masked, lapack)
     bs = jnp.where(lower, problem.l, jnp.where(upper, problem.u, 0))
     z, y = solve(-problem.c, bs)
     dz, dy = solve(-problem.c - problem.P @ z - As.T @ y, bs - As @ z + d * y)
@@ -501,16 +510,17 @@ def _run_if(pred, fn, operands, default):
     return lax.while_loop(lambda c: c[0], body, (pred, default))[1]
 
 
-@functools.partial(jax.custom_jvp, nondiff_argnums=(3, 4))
-def _solve(problem: Problem, x0, y0, qp_settings, fallback=True):
+@functools.partial(jax.custom_jvp, nondiff_argnums=(3, 4, 5))
+def _solve(problem: Problem, x0, y0, qp_settings, fallback=True, lapack=False):
     """``(z, y, status, iterations, polished)`` of the QP (module docstring);
     without ``fallback`` the ADMM is not run (status UNSOLVED where the active
-    set fails)."""
-    p_inv = _spd_inverse(problem.P)
+    set fails); ``lapack``: the active-set solves factor with LAPACK
+    (:func:`_inverse_factor`; the ADMM and its polish keep the loops)."""
+    p_inv = _spd_inverse(problem.P, lapack)
 
     def round_(carry):
         _, _, lower, upper, _, k = carry
-        z, y = _kkt_solve(problem, p_inv, lower, upper, masked=True)
+        z, y = _kkt_solve(problem, p_inv, lower, upper, masked=True, lapack=lapack)
         return (z, y, *_corrected(problem, z, y, lower, upper), _accepted(problem, z, y), k + 1)
 
     start = (x0, y0, *_active_set(problem, x0, y0), jnp.zeros((), bool), jnp.zeros((), jnp.int32))
@@ -531,14 +541,14 @@ def _solve(problem: Problem, x0, y0, qp_settings, fallback=True):
 
 
 @_solve.defjvp
-def _solve_jvp(qp_settings, fallback, primals, tangents):
+def _solve_jvp(qp_settings, fallback, lapack, primals, tangents):
     problem, x0, y0 = primals
     dp = tangents[0]
-    out = _solve(problem, x0, y0, qp_settings, fallback)
+    out = _solve(problem, x0, y0, qp_settings, fallback, lapack)
     z, y = out[0], out[1]
     lower, upper = _active_set(problem, z, y)
     active = lower | upper
-    solve, _, _ = _kkt_system(problem, _spd_inverse(problem.P), active, masked=True)
+    solve, _, _ = _kkt_system(problem, _spd_inverse(problem.P, lapack), active, masked=True, lapack=lapack)
     # Differentiating P z + c + A_s^T y = 0 and A_s z = b_s on the solution's active set.
     db = jnp.where(lower, dp.l, jnp.where(upper, dp.u, 0))
     dz, dy = solve(-(dp.P @ z + dp.c + dp.A.T @ y), jnp.where(active, db - dp.A @ z, 0))
@@ -630,7 +640,7 @@ def control(model, params: WBCParams, q, v, command: Command, q_posture, warm_st
         usable = finite & jnp.all(jnp.isfinite(x0)) & jnp.all(jnp.isfinite(y0))
         x0, y0 = jnp.where(usable, x0, 0).astype(dtype), jnp.where(usable, y0, 0).astype(dtype)
     z, y, status, iterations, polished = _solve(problem, lax.stop_gradient(x0), lax.stop_gradient(y0),
-                                                tuple(sorted(qp_settings.items())), params.admm_fallback)
+                                                tuple(sorted(qp_settings.items())), params.admm_fallback, params.lapack)
     dv, f, tau = decode(problem, z)
 
     # A torque at its bound is an active constraint the QP respects; what the

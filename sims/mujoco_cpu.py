@@ -17,12 +17,17 @@ the host:
   tens of microseconds on the CPU);
 * the step it calls every period runs the whole-body QP from the previous
   step's active set without the ADMM fallback (``WBCParams.admm_fallback``
-  off); on the rare step where that fails the loop redoes it with the
-  fallback, another compiled step (compiled when first needed, its compile
-  time counted apart);
-* the steps are compiled ahead of time and called with the carry packed into
-  one flat array per dtype and the sample (qpos, qvel, sensordata) into one
-  array, so a call hands over few arrays.
+  off) and factors with LAPACK (``WBCParams.lapack``: one robot, no
+  ``vmap``); on the rare step where that fails the loop redoes it with the
+  fallback and the pure-JAX factorisations, another compiled step (compiled
+  when first needed, its compile time counted apart);
+* the steps are compiled ahead of time and hand over two arrays in and one
+  out: the sample (qpos, qvel, sensordata) and the previous call's output,
+  32-bit words that hold the torques, a retry flag and the carry, every dtype
+  bit for bit. The call's hand-over is then about 20 us on one core, or 10 us
+  with JAX's synchronous CPU dispatch (``jax_cpu_enable_async_dispatch``
+  off before JAX starts: ``jaxmpc bench rollout --dispatch sync``, its
+  default), which spares the hand-off to a worker thread.
 
 With ``estimator="complementary"`` the controller sees what
 :mod:`jaxmpc.estimator` makes of the sensor sample MuJoCo left in
@@ -46,6 +51,7 @@ import time
 import jax
 import jax.numpy as jnp
 import mujoco
+from jax import lax
 import numpy as np
 import tqdm
 
@@ -74,17 +80,19 @@ class Loop:
         ``truth`` (both ``controller.Measurement``); ``period`` is the MPC
         step it belongs to, ``first`` (a Python bool) whether it is that
         step's first control step (the controller's ``plan``).
-      packed_step: ``packed_step(packing, flat, sample, period, first,
-        fallback) -> (tau, flat, retry)``, the loop's control step jitted on
-        its carry ``(profile, state, acc, row, estimator)`` packed into a few
-        flat arrays; ``acc`` restarts at the first control step of each MPC
+      packed_step: ``packed_step(packing, words, sample, period, first,
+        fallback) -> words``, the loop's control step jitted on its carry
+        ``(profile, state, acc, row, estimator)`` packed into one array of
+        32-bit words (``packing``, behind the torques and the retry flag of the
+        step that made it); ``acc`` restarts at the first control step of each MPC
         step; ``estimator`` is the complementary filter and its latest
         estimate (None with the perfect estimator), stepped on the sample's
         sensors first from the second call on. ``sample`` is ``[qpos, qvel,
         sensordata]``; ``first`` and ``fallback`` are static: ``fallback``
-        lets the whole-body QP call the ADMM, and ``retry`` says that without
-        it the QP was not solved (always False for controllers without one).
-      observe: ``observe(packing, flat, sample) -> row``, what is recorded at
+        lets the whole-body QP call the ADMM, and the retry flag says that
+        without it the QP was not solved (always False for controllers without
+        one).
+      observe: ``observe(packing, words, sample) -> row``, what is recorded at
         the end of an MPC step, jitted likewise.
       estimator: one of :data:`sims.closed_loop.ESTIMATORS`.
     """
@@ -104,41 +112,77 @@ def _measurement(params, qpos, qvel):
     return ctl.Measurement(q=q, v=v)
 
 
+_WORD = np.dtype(np.uint32)
+
+
+def _words(x):
+    """``x`` as 32-bit words: bit for bit (bool as 0 or 1); a 64-bit element takes two."""
+    x = jnp.asarray(x)
+    if x.dtype == jnp.bool_:
+        return jnp.ravel(x.astype(_WORD))
+    return jnp.ravel(lax.bitcast_convert_type(x, _WORD))
+
+
+def _from_words(words, dtype, shape, xp):
+    """The inverse of :func:`_words` on ``words`` (jnp inside the step, NumPy on the host)."""
+    dtype = np.dtype(dtype)
+    if dtype == np.bool_:
+        return (words != 0).reshape(shape)
+    if xp is np:
+        return np.ascontiguousarray(words).view(dtype).reshape(shape)
+    per = dtype.itemsize // _WORD.itemsize
+    return lax.bitcast_convert_type(words.reshape((-1, per) if per > 1 else (-1,)), dtype).reshape(shape)
+
+
 @dataclasses.dataclass(frozen=True)
 class _Packing:
-    """Where each leaf of a pytree lives in one flat array per dtype.
+    """Where each leaf of a pytree lives in one flat array of 32-bit words.
 
-    A jitted call's dispatch cost grows with the number of arrays handed over
-    (about 100 us for the controller state's leaves on one CPU core, a tenth
-    of a control period), so the step takes and returns its carry as a few
-    flat arrays. Hashable: it is a static argument of the jitted step.
+    A jitted call's dispatch cost grows with the arrays handed over: about
+    100 us a call for the controller state's leaves on one CPU core (a tenth
+    of a control period), 35 us for one array per dtype with the torques and
+    the retry flag apart, 20 us (10 with synchronous dispatch) for one array
+    in and one out. So the step takes the previous call's output whole and
+    returns one array of words: the torques (``tau_words``), the retry flag,
+    then the carry; every dtype is carried bit for bit. Hashable: it is a
+    static argument of the jitted step.
     """
 
     treedef: object
     slots: tuple
-    dtypes: tuple
+    tau: tuple
+    flag: int
 
     @classmethod
-    def of(cls, tree):
+    def of(cls, tree, tau):
+        """The packing of ``tree`` behind a header of ``tau`` (an array like the torques) and one flag word."""
         leaves, treedef = jax.tree_util.tree_flatten(tree)
-        dtypes = tuple(sorted({jnp.result_type(x).name for x in leaves}))
-        sizes = [0] * len(dtypes)
+        tau = (jnp.result_type(tau).name, tuple(np.shape(tau)))
+        flag = _words(jnp.zeros(tau[1], tau[0])).size
+        start = flag + 1
         slots = []
         for x in leaves:
-            group = dtypes.index(jnp.result_type(x).name)
-            slots.append((group, sizes[group], tuple(np.shape(x))))
-            sizes[group] += int(np.prod(np.shape(x), dtype=int))
-        return cls(treedef=treedef, slots=tuple(slots), dtypes=dtypes)
+            n = _words(jnp.zeros(np.shape(x), jnp.result_type(x))).size
+            slots.append((start, n, jnp.result_type(x).name, tuple(np.shape(x))))
+            start += n
+        return cls(treedef=treedef, slots=tuple(slots), tau=tau, flag=flag)
 
-    def pack(self, tree):
-        groups = [[] for _ in self.dtypes]
-        for (group, _, _), x in zip(self.slots, jax.tree_util.tree_leaves(tree)):
-            groups[group].append(jnp.ravel(jnp.asarray(x, self.dtypes[group])))
-        return tuple(jnp.concatenate(parts) for parts in groups)
+    def pack(self, tree, tau=None, retry=False):
+        """One array of words: ``tau`` (zeros if None), ``retry``, the leaves of ``tree``."""
+        tau = jnp.zeros(self.tau[1], self.tau[0]) if tau is None else jnp.asarray(tau, self.tau[0])
+        parts = [_words(tau), _words(jnp.asarray(retry))]
+        parts += [_words(jnp.asarray(x, dtype)) for (_, _, dtype, _), x in zip(self.slots, jax.tree_util.tree_leaves(tree))]
+        return jnp.concatenate(parts)
 
-    def unpack(self, flat):
-        leaves = [flat[g][start:start + int(np.prod(shape, dtype=int))].reshape(shape) for g, start, shape in self.slots]
+    def unpack(self, words, xp=jnp):
+        """The tree in ``words`` (``xp=np`` on the host)."""
+        leaves = [_from_words(words[start:start + n], dtype, shape, xp) for start, n, dtype, shape in self.slots]
         return jax.tree_util.tree_unflatten(self.treedef, leaves)
+
+    def header(self, words):
+        """``(tau, retry)`` of a step's output, on the host (NumPy)."""
+        words = np.asarray(words)
+        return _from_words(words[:self.flag], self.tau[0], self.tau[1], np), bool(words[self.flag])
 
 
 def _make_step(ctrl, params, model, estimator: str):
@@ -147,7 +191,7 @@ def _make_step(ctrl, params, model, estimator: str):
     timestep = model.opt.timestep
     cut = np.cumsum([model.nq, model.nv])
     wbc_params = getattr(params, "wbc", None)
-    fast = params if wbc_params is None else params.replace(wbc=wbc_params.replace(admm_fallback=False))
+    fast = params if wbc_params is None else params.replace(wbc=wbc_params.replace(admm_fallback=False, lapack=True))
 
     def step(profile, state, acc, meas, truth, period, first, params=params):
         # The command is held over each MPC step, as in sims.closed_loop.run.
@@ -163,9 +207,9 @@ def _make_step(ctrl, params, model, estimator: str):
         stepped = estimation.step(params, filt[0], sensors, state.contacts)
         return jax.tree_util.tree_map(lambda a, b: jnp.where(state.tick == 0, a, b), filt, stepped)
 
-    def packed(packing, flat, sample, period, first, fallback):
+    def packed(packing, words, sample, period, first, fallback):
         qpos, qvel, sensordata = jnp.split(sample, cut)
-        profile, state, acc, _, filt = packing.unpack(flat)
+        profile, state, acc, _, filt = packing.unpack(words)
         if first:
             acc = jax.tree_util.tree_map(jnp.zeros_like, acc)
         truth = _measurement(params, qpos, qvel)
@@ -177,11 +221,11 @@ def _make_step(ctrl, params, model, estimator: str):
                                           params if fallback else fast)
         status = getattr(diag, "wbc_qp_status", None)
         retry = jnp.zeros((), bool) if status is None else status != qp_status.SOLVED
-        return tau, packing.pack((profile, state, acc, row, filt)), retry
+        return packing.pack((profile, state, acc, row, filt), tau, retry)
 
-    def observe(packing, flat, sample):
+    def observe(packing, words, sample):
         qpos, qvel, sensordata = jnp.split(sample, cut)
-        _, state, _, _, filt = packing.unpack(flat)
+        _, state, _, _, filt = packing.unpack(words)
         row = _observe(params, qpos, qvel)
         if estimator == "complementary":
             seen = estimate(state, filt, sensordata)[1]
@@ -278,8 +322,9 @@ def run(loop: Loop, profile: joystick.Profile, duration: float, qvel0=None, prog
     row0 = jax.tree_util.tree_map(
         lambda s: jnp.zeros(s.shape, s.dtype),
         jax.eval_shape(lambda *a: loop.step(*a, True), profile, state, acc0, meas, meas, period0)[3])
-    packing = _Packing.of((profile, state, acc0, row0, filt))
-    flat = packing.pack((profile, state, acc0, row0, filt))
+    tau0 = np.zeros(model.nu, np.dtype(dtype))
+    packing = _Packing.of((profile, state, acc0, row0, filt), tau0)
+    words = packing.pack((profile, state, acc0, row0, filt))
 
     def sample():
         return np.concatenate([data.qpos, data.qvel, data.sensordata])
@@ -293,16 +338,16 @@ def run(loop: Loop, profile: joystick.Profile, duration: float, qvel0=None, prog
         counted with its compilation, not with the loop."""
         if (first, fallback) not in compiled:
             t = time.perf_counter()
-            step = loop.packed_step.lower(packing, flat, sample(), period0, first, fallback).compile()
+            step = loop.packed_step.lower(packing, words, sample(), period0, first, fallback).compile()
             jax.block_until_ready(step(*args))
             compiled[first, fallback] = step
             lazy[0] += time.perf_counter() - t
         return compiled[first, fallback]
 
     t0 = time.perf_counter()
-    steps = {first: compiled_step(first, False, flat, sample(), period0) for first in (True, False)}
-    observe = loop.observe.lower(packing, flat, sample()).compile()
-    jax.block_until_ready(observe(flat, sample()))
+    steps = {first: compiled_step(first, False, words, sample(), period0) for first in (True, False)}
+    observe = loop.observe.lower(packing, words, sample()).compile()
+    jax.block_until_ready(observe(words, sample()))
     compile_s = time.perf_counter() - t0
     lazy[0] = 0.0
     rows = []
@@ -312,15 +357,17 @@ def run(loop: Loop, profile: joystick.Profile, duration: float, qvel0=None, prog
         at = np.int32(period)
         for k in range(timing.k_mpc):
             now = sample()
-            tau, stepped, retry = steps[k == 0](flat, now, at)
-            if bool(retry):
-                tau, stepped, _ = compiled_step(k == 0, True, flat, now, at)(flat, now, at)
-            flat = stepped
-            data.ctrl[:] = np.asarray(tau)
+            stepped = steps[k == 0](words, now, at)
+            tau, retry = packing.header(stepped)
+            if retry:
+                stepped = compiled_step(k == 0, True, words, now, at)(words, now, at)
+                tau, _ = packing.header(stepped)
+            words = stepped
+            data.ctrl[:] = tau
             mujoco.mj_step(model, data)
-        seen = observe(flat, sample())
+        seen = observe(words, sample())
         fallen = fallen or bool(seen["fallen"])
-        _, _, acc, row, _ = packing.unpack([np.asarray(f) for f in flat])
+        _, _, acc, row, _ = packing.unpack(np.asarray(words), np)
         rows.append({**row, **acc, **seen, "fallen": np.asarray(fallen)})
     wall = time.perf_counter() - t0 - lazy[0]
     stacked = jax.tree_util.tree_map(lambda *x: np.stack([np.asarray(v) for v in x])[None], *rows)

@@ -113,3 +113,22 @@ def test_steps_the_fast_path_leaves_unsolved_are_redone_with_the_fallback(walk, 
     np.testing.assert_allclose(redone.q[0], cpu.q[0, :steps], atol=1e-9)
     np.testing.assert_allclose(redone.tau[0], cpu.tau[0, :steps], atol=1e-6)
     assert timing["compile_seconds"] > 0 and redone.safety_steps.sum() == 0
+
+
+@pytest.mark.parametrize("dtype", [jnp.float32, jnp.float64])
+def test_packing_carries_every_dtype_bit_for_bit(dtype):
+    tree = dict(count=jnp.asarray([-5, 7, 2**31 - 1], jnp.int32), flags=jnp.asarray([True, False, True]),
+                x=jnp.asarray([[np.pi, -0.0], [np.nextafter(1.0, 2.0), 1e-30]], dtype), nan=jnp.asarray(np.nan, dtype))
+    tau = jnp.asarray(np.linspace(-2.7, 2.7, 12), dtype)
+    packing = mujoco_cpu._Packing.of(tree, tau)
+    words = jax.jit(lambda t: packing.pack(t, tau, True))(tree)
+    assert words.dtype == jnp.uint32 and words.ndim == 1
+    tau_back, retry = packing.header(words)
+    assert retry is True and tau_back.dtype == np.dtype(dtype)
+    np.testing.assert_array_equal(tau_back.view(np.uint8), np.asarray(tau).view(np.uint8))
+    for back in (jax.jit(packing.unpack)(words), packing.unpack(np.asarray(words), np)):
+        for key, want in tree.items():
+            got = np.asarray(back[key])
+            assert got.dtype == want.dtype and got.shape == want.shape
+            np.testing.assert_array_equal(np.atleast_1d(got).view(np.uint8), np.atleast_1d(np.asarray(want)).view(np.uint8))
+    assert packing.header(packing.pack(tree))[1] is False

@@ -516,3 +516,31 @@ def test_run_if_keeps_its_branch_inside_the_loop():
         assert " dot(" in text and " dot(" not in entry and "custom-call(" not in entry
         expected = jnp.where(args[0][..., None], jnp.vectorize(branch, signature="(n,n),(n)->(n)")(*args[1:]), 0.0)
         np.testing.assert_allclose(compiled(*args), expected, rtol=1e-6)
+
+
+def test_lapack_active_set_solves_match_the_loops(model, params, cases, batch_output):
+    """WBCParams.lapack (one robot, no vmap) gives the loops' torques, status and gradient; a cold start
+    that needs the ADMM is UNSOLVED with either when the fallback is off."""
+    weights = jnp.linspace(-1.0, 1.0, 12)
+    for k in range(3):
+        case = cases[k]
+        q, v, command = jnp.asarray(case["q"]), jnp.asarray(case["v"]), to_command(case)
+        warm = (batch_output.qp_x[k], batch_output.qp_y[k])
+
+        def loss(forces, lapack, warm):
+            p = params.replace(admm_fallback=False, lapack=lapack)
+            out = wbc.control(model, p, q, v, command.replace(forces=forces), jnp.asarray(Q_POSTURE), warm_start=warm)
+            return weights @ out.qp_torques, out
+
+        run = jax.jit(jax.value_and_grad(loss, has_aux=True), static_argnums=1)
+        (_, loops), g_loops = run(command.forces, False, warm)
+        (_, lapack), g_lapack = run(command.forces, True, warm)
+        assert int(lapack.qp_status) == int(loops.qp_status) == wbc.qp_status.SOLVED
+        np.testing.assert_allclose(lapack.torques, loops.torques, rtol=1e-9, atol=1e-10)
+        np.testing.assert_allclose(g_lapack, g_loops, rtol=1e-7, atol=1e-9)
+    cold = int(np.argmax(np.asarray(batch_output.qp_iterations) > 0))
+    case = cases[cold]
+    for lapack in (False, True):
+        out = wbc.control(model, params.replace(admm_fallback=False, lapack=lapack), jnp.asarray(case["q"]),
+                          jnp.asarray(case["v"]), to_command(case), jnp.asarray(Q_POSTURE))
+        assert int(out.qp_status) == wbc.qp_status.UNSOLVED
