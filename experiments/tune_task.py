@@ -32,6 +32,7 @@ held-out robots, float64; about 35 minutes on a shared 2-core CPU):
 """
 
 import argparse
+import functools
 import json
 import os
 import sys
@@ -141,7 +142,9 @@ class Study:
             raise SystemExit("--held-out must be a multiple of --robots")
         self.held = [self.objective(self.task.held_out_seed, i * args.robots, {})
                      for i in range(args.held_out // args.robots)]
-        self.gradients = jax.jit(tuning.robot_gradients, static_argnames=("window", "truncate"))
+        # One compiled program per estimator kind, shared by the gradient part and the tuners.
+        self.gradients = jax.jit(tuning.window_gradients, static_argnames=("window", "truncate"))
+        self.scores = jax.jit(tuning.robot_loss, static_argnames=("window", "truncate"))
         self.forward = jax.jit(tuning.sweep)
 
     def objective(self, seed, first, smoothing, paired=False):
@@ -159,27 +162,21 @@ class Study:
         return tuning.fresh_point(dict(self.start, **{K: jnp.asarray(k, self.dtype)}))
 
     def value_and_grad(self, objective, truncate=True):
-        """The estimator's ``((J, aux), g)`` at a point: :func:`sims.tuning.combine` of the per-window pathwise
-        gradients, mixed with the pairs' zeroth-order estimate (:func:`sims.tuning.mix`) or replaced by it
-        (``--tune-estimator``; the zeroth-order one takes the objective's program alone)."""
+        """The estimator's ``value_and_grad`` (:func:`sims.tuning.estimate` with ``--tune-estimator``, ``--clip``
+        and the window) on the study's compiled programs."""
         from sims import tuning
 
-        def vg(phi):
-            if self.kind == "zeroth":
-                _, aux = self.forward(objective, tuning.stacked([phi]))
-                aux = jax.tree_util.tree_map(lambda x: x[0], aux)
-                z = tuning.zeroth_order(objective, aux["score"])
-                return (jnp.mean(aux["score"]), dict(aux, zeroth_grads=z)), {p: jnp.mean(x, 0) for p, x in z.items()}
-            (value, aux), grads = self.gradients(objective, phi, window=self.window, truncate=truncate)
-            g, info = tuning.combine(grads, self.args.clip)
-            aux = dict(aux, **info)
-            if self.kind == "mixed":
-                z = tuning.zeroth_order(objective, aux["score"])
-                g, mixed = tuning.mix(info["robot_grads"], z, 2.0)
-                aux = dict(aux, zeroth_grads=z, **mixed)
-            return (value, aux), g
+        estimator = tuning.Estimator(clip=self.args.clip, window=self.window, truncate=truncate, kind=self.kind)
+        program = self.scores if self.kind == "zeroth" else self.gradients
+        gradients = functools.partial(program, window=self.window if self.kind != "zeroth" else 0, truncate=truncate)
+        return functools.partial(tuning.estimate, objective, estimator=estimator, gradients=gradients)
 
-        return vg
+    def window_gradients(self, objective, phi, truncate=True):
+        """``((scores, aux), grads)``: :func:`sims.tuning.window_gradients` at ``phi``, per robot and window."""
+        from sims import tuning
+
+        return self.gradients(objective, tuning.window_points(objective, phi, self.window), window=self.window,
+                              truncate=truncate)
 
     def values(self, objectives, points):
         """(points,) mean over the objectives' robots, (points, robots) per-robot scores, (points,) robots fallen."""
@@ -217,7 +214,7 @@ def gradient_part(study, log):
         nonfinite = 0
         for obj in objectives:
             t0 = time.perf_counter()
-            (_, aux), grads = study.gradients(obj, phi, window=study.window, truncate=truncate)
+            _, grads = study.window_gradients(obj, phi, truncate)
             grads = jax.device_get(grads)
             seconds.append(time.perf_counter() - t0)
             for p in study.leaves.paths:
