@@ -201,12 +201,14 @@ def test_benchmarks_print_their_tables(env, tmp_path):
     rbd = jaxmpc(["bench", "rbd", "--batch-sizes", "2", "--device", "cpu", "--min-time", "0.01", "--pinocchio-states",
                   "3"], env, tmp_path)
     assert "pinocchio" in rbd.stdout
-    rollout = jaxmpc(["bench", "rollout", "--batch", "1", "--seconds", "0.04", "--repeats", "1", "--estimator",
-                      "complementary", "--out", "r.jsonl"], env, tmp_path)
-    assert "bare physics [steps/s]" in rollout.stdout and "complementary" in rollout.stdout
+    rollout = jaxmpc(["bench", "rollout", "--batch", "1", "--cpu-mujoco", "--seconds", "0.04", "--repeats", "1",
+                      "--estimator", "complementary", "--out", "r.jsonl"], env, tmp_path)
+    assert "bare physics [steps/s]" in rollout.stdout and "1 (CPU MuJoCo) complementary" in rollout.stdout
     assert "sync CPU dispatch" in rollout.stdout
     rows = [json.loads(line) for line in (tmp_path / "r.jsonl").read_text().splitlines()]
-    assert [(r["estimator"], r["dispatch"]) for r in rows] == [("complementary", "sync")]
+    assert [(r.get("simulator", "mjx"), r["estimator"], r["dispatch"]) for r in rows] == [
+        ("mjx", "complementary", "sync"), ("cpu-mujoco", "complementary", "sync")]
+    assert all(r["real_time_factor"] > 0 and r["physics_steps_per_s"] > r["closed_loop_steps_per_s"] for r in rows)
     robust = jaxmpc(["bench", "robustness", "--disturbance", "lateral_push=0,1", "--disturbance", "sensor_noise=1",
                      "--estimator", "complementary", "--seeds", "1", "--duration", "0.4", "--t-start", "0.1",
                      "--t-ramp", "0.2", "--push-window", "0.2,0.2", "--chunk", "2", "--out", "rb", "--no-progress"],
