@@ -51,8 +51,8 @@ import time
 import jax
 import jax.numpy as jnp
 import mujoco
-from jax import lax
 import numpy as np
+from jax import lax
 import tqdm
 
 from jaxmpc import controller as ctl
@@ -123,6 +123,11 @@ def _words(x):
     return jnp.ravel(lax.bitcast_convert_type(x, _WORD))
 
 
+def _n_words(dtype, shape):
+    """How many words :func:`_words` makes of an array of ``dtype`` and ``shape``."""
+    return int(np.prod(shape, dtype=int)) * max(np.dtype(dtype).itemsize // _WORD.itemsize, 1)
+
+
 def _from_words(words, dtype, shape, xp):
     """The inverse of :func:`_words` on ``words`` (jnp inside the step, NumPy on the host)."""
     dtype = np.dtype(dtype)
@@ -143,8 +148,8 @@ class _Packing:
     of a control period), 35 us for one array per dtype with the torques and
     the retry flag apart, 20 us (10 with synchronous dispatch) for one array
     in and one out. So the step takes the previous call's output whole and
-    returns one array of words: the torques (``tau_words``), the retry flag,
-    then the carry; every dtype is carried bit for bit. Hashable: it is a
+    returns one array of words: the torques, the retry flag, then the carry;
+    every dtype is carried bit for bit. Hashable: it is a
     static argument of the jitted step.
     """
 
@@ -158,11 +163,11 @@ class _Packing:
         """The packing of ``tree`` behind a header of ``tau`` (an array like the torques) and one flag word."""
         leaves, treedef = jax.tree_util.tree_flatten(tree)
         tau = (jnp.result_type(tau).name, tuple(np.shape(tau)))
-        flag = _words(jnp.zeros(tau[1], tau[0])).size
+        flag = _n_words(*tau)
         start = flag + 1
         slots = []
         for x in leaves:
-            n = _words(jnp.zeros(np.shape(x), jnp.result_type(x))).size
+            n = _n_words(jnp.result_type(x), np.shape(x))
             slots.append((start, n, jnp.result_type(x).name, tuple(np.shape(x))))
             start += n
         return cls(treedef=treedef, slots=tuple(slots), tau=tau, flag=flag)

@@ -10,7 +10,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from jaxmpc import compilation, parallel
+from jaxmpc import catalog, compilation, parallel
 from sims import runner
 
 
@@ -129,3 +129,12 @@ def test_persistent_cache_folder_and_switch(monkeypatch, tmp_path):
     assert compilation.default_cache_dir() == str(tmp_path / "jaxmpc" / "jax")
     monkeypatch.setenv(compilation.CACHE_SWITCH_ENV, "off")
     assert compilation.enable_persistent_cache() is None
+
+
+def test_check_dispatch_names_the_running_dispatch():
+    running = compilation.cpu_dispatch()
+    assert running in catalog.DISPATCH
+    compilation.check_dispatch(running)
+    other = next(d for d in catalog.DISPATCH if d != running)
+    with pytest.raises(ValueError, match=f"--dispatch {other} must be chosen before JAX starts .*dispatches {running}"):
+        compilation.check_dispatch(other)
