@@ -8,7 +8,9 @@ depends on the footstep law; the parts, in order:
             windows (``sims.tuning.Estimator``), over the --gradient-seeds
             batches: the size by window, the spread of the batch mean against the
             batch size, and agreement with central differences of the same
-            (smoothed) objective on the same robots at several steps h;
+            (smoothed) objective on the same robots at several steps h; and the
+            zeroth-order estimate of each antithetic pair of paired batches of
+            the same seeds, its spread against the number of pairs;
   sweep     the held-out objective, and the training one, on a grid of k;
   tune1d    adam on k alone from each of --starts with at most --budget of the
             sweep's simulated robot-seconds; the end point on the held-out set
@@ -21,9 +23,10 @@ depends on the footstep law; the parts, in order:
 
 Every program works on batches of --robots robots (the held-out set is cut
 into batches of that size) and every part tunes the same three leaves, the
-optimiser masked to k in the 1-D parts: three compiled programs in all (the
-estimator's per-window gradients, the exact ones unless --estimators leaves
-them out, the objective at two points). Figures go to --out/results.json
+optimiser masked to k in the 1-D parts: a compiled program for each estimator
+(the per-window gradients, truncated and exact, unless --estimators leaves one
+out; the scores alone for the zeroth-order kind) and one for the objective at
+two points. Figures go to --out/results.json
 after every item, and the parts may run in separate calls into one --out
 (tune1d reads the sweep's). The CPU-sized 1-D run (2 robots x 1 s, 4
 held-out robots, float64; about 35 minutes on a shared 2-core CPU):
@@ -48,7 +51,7 @@ from jaxmpc import argtypes  # noqa: E402
 from sims import catalog  # noqa: E402
 
 PARTS = ("gradient", "sweep", "tune1d", "many")
-ESTIMATORS = ("truncated", "exact")
+ESTIMATORS = ("truncated", "exact", "zeroth")
 K = "footsteps.k_feedback"
 W = "mpc.state_weights"
 APEX = "swing.apex_height"
@@ -73,8 +76,8 @@ def build_parser():
     p.add_argument("--sigma-log", type=float, default=0.1, help="smoothing sigma of the log leaves in 'many' "
                    "(default 0.1)")
     p.add_argument("--estimators", type=argtypes.names(ESTIMATORS), default=list(ESTIMATORS),
-                   help="estimators of the gradient part: truncated, exact or both (default truncated,exact; each "
-                        "is a program of its own to compile)")
+                   help="estimators of the gradient part, comma-separated: truncated, exact, zeroth (default all "
+                        "three; each is a program of its own to compile)")
     p.add_argument("--gradient-seeds", type=argtypes.values, default=[100, 101, 102, 103],
                    help="seeds of the gradient part's batches (default 100,101,102,103)")
     p.add_argument("--fd-steps", type=argtypes.values, default=[0.005, 0.01, 0.02], help="central-difference steps in k "
@@ -207,7 +210,7 @@ def gradient_part(study, log):
     objectives = [study.objective(s, 0, study.sigma_1d) for s in args.gradient_seeds]
     phi = study.start
     out = {}
-    for name in args.estimators:
+    for name in [e for e in args.estimators if e != "zeroth"]:
         truncate = name == "truncated"
         per_window = {p: [] for p in study.leaves.paths}
         seconds = []
@@ -226,13 +229,8 @@ def gradient_part(study, log):
         robot_k = np.sum(np.where(np.isfinite(k), k, 0.0), axis=1)
         norms = np.sqrt(sum(np.sum(np.where(np.isfinite(x), x, 0.0).reshape(x.shape[:2] + (-1,)) ** 2, axis=-1)
                             for x in per_window.values()))
-        spread = {}
         n = robot_k.size
-        for b in (1, 2, 4, 8, 16):
-            if n // b >= 2:
-                means = robot_k[: (n // b) * b].reshape(-1, b).mean(axis=1)
-                spread[str(b)] = dict(groups=int(n // b), std_of_mean=float(np.std(means, ddof=1)),
-                                      predicted=float(np.std(robot_k, ddof=1) / np.sqrt(b)))
+        spread = _spread(robot_k)
         row = dict(
             estimator=name, window=study.window, robots=int(n), seconds_per_batch=float(np.median(seconds)),
             nonfinite_entries=nonfinite, robots_all_finite=int(np.sum(finite)),
@@ -248,6 +246,9 @@ def gradient_part(study, log):
         )
         out[name] = row
         log(row)
+    if "zeroth" in args.estimators:
+        out["zeroth"] = _zeroth_row(study, phi)
+        log(out["zeroth"])
     fd_rows = []
     for h in args.fd_steps:
         _, scores, _ = study.values(objectives, [study.point(float(phi[K]) + h), study.point(float(phi[K]) - h)])
@@ -271,6 +272,42 @@ def gradient_part(study, log):
                                           out[e]["mean_by_leaf"][leaf][index]) for e in out}))
         log(fd_rows[-1])
     return dict(estimators=out, finite_differences=fd_rows)
+
+
+def _spread(values):
+    """The spread of the mean of ``b`` of ``values`` (std over disjoint groups) against ``std / sqrt(b)``."""
+    spread = {}
+    n = values.size
+    for b in (1, 2, 4, 8, 16):
+        if n // b >= 2:
+            means = values[: (n // b) * b].reshape(-1, b).mean(axis=1)
+            spread[str(b)] = dict(groups=int(n // b), std_of_mean=float(np.std(means, ddof=1)),
+                                  predicted=float(np.std(values, ddof=1) / np.sqrt(b)))
+    return spread
+
+
+def _zeroth_row(study, phi):
+    """The zeroth-order estimate (:func:`sims.tuning.zeroth_order`) at ``phi`` on paired batches of the
+    --gradient-seeds: each antithetic pair's central difference along its draw, a sample per pair."""
+    from sims import tuning
+
+    args = study.args
+    per_pair = {p: [] for p in study.leaves.paths}
+    seconds = []
+    for seed in args.gradient_seeds:
+        obj = study.objective(seed, 0, study.sigma_1d, paired=True)
+        t0 = time.perf_counter()
+        scores, _ = study.scores(obj, tuning.coordinates(obj, phi), window=0, truncate=True)
+        z = jax.device_get(tuning.zeroth_order(obj, scores))
+        seconds.append(time.perf_counter() - t0)
+        for p in study.leaves.paths:
+            per_pair[p].append(np.asarray(z[p]))
+    per_pair = {p: np.concatenate(x) for p, x in per_pair.items()}
+    k = per_pair[K]
+    return dict(estimator="zeroth", pairs=int(k.size), seconds_per_batch=float(np.median(seconds)),
+                dJ_dk_mean=float(k.mean()), dJ_dk_std=float(np.std(k, ddof=1)),
+                dJ_dk_standard_error=float(np.std(k, ddof=1) / np.sqrt(k.size)), dJ_dk_per_pair=k.tolist(),
+                mean_by_leaf={p: x.mean(axis=0).tolist() for p, x in per_pair.items()}, spread=_spread(k))
 
 
 def sweep_part(study, log):
@@ -382,13 +419,15 @@ def _plot(results, out_dir):
         est = results["gradient"]["estimators"]
         fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
         for name, row in est.items():
-            axes[0].semilogy(row["dJ_dk_by_window_median_abs"], "o-", label=f"{name}: median |dJ_b/dk| per window")
+            if "dJ_dk_by_window_median_abs" in row:
+                axes[0].semilogy(row["dJ_dk_by_window_median_abs"], "o-", label=f"{name}: median |dJ_b/dk| per window")
             sizes = sorted(int(b) for b in row["spread"])
-            axes[1].loglog(sizes, [row["spread"][str(b)]["std_of_mean"] for b in sizes], "o-", label=f"{name}")
+            label = f"{name} (pairs)" if name == "zeroth" else name
+            axes[1].loglog(sizes, [row["spread"][str(b)]["std_of_mean"] for b in sizes], "o-", label=label)
             axes[1].loglog(sizes, [row["spread"][str(b)]["predicted"] for b in sizes], ":", color="gray")
         axes[0].set_xlabel("window (time order)")
         axes[0].legend(fontsize=7)
-        axes[1].set_xlabel("robots in the batch")
+        axes[1].set_xlabel("robots (pairs) in the batch")
         axes[1].set_ylabel("std of the batch-mean dJ/dk (dotted: std / sqrt(B))")
         axes[1].legend(fontsize=7)
         fig.tight_layout()
