@@ -164,14 +164,15 @@ class Study:
 
         return tuning.fresh_point(dict(self.start, **{K: jnp.asarray(k, self.dtype)}))
 
-    def value_and_grad(self, objective, truncate=True):
-        """The estimator's ``value_and_grad`` (:func:`sims.tuning.estimate` with ``--tune-estimator``, ``--clip``
-        and the window) on the study's compiled programs."""
+    def value_and_grad(self, objective, truncate=True, kind=None):
+        """The estimator's ``value_and_grad`` (:func:`sims.tuning.estimate` with ``kind``, default
+        ``--tune-estimator``, ``--clip`` and the window) on the study's compiled programs."""
         from sims import tuning
 
-        estimator = tuning.Estimator(clip=self.args.clip, window=self.window, truncate=truncate, kind=self.kind)
-        program = self.scores if self.kind == "zeroth" else self.gradients
-        gradients = functools.partial(program, window=self.window if self.kind != "zeroth" else 0, truncate=truncate)
+        kind = self.kind if kind is None else kind
+        estimator = tuning.Estimator(clip=self.args.clip, window=self.window, truncate=truncate, kind=kind)
+        program = self.scores if kind == "zeroth" else self.gradients
+        gradients = functools.partial(program, window=self.window if kind != "zeroth" else 0, truncate=truncate)
         return functools.partial(tuning.estimate, objective, estimator=estimator, gradients=gradients)
 
     def window_gradients(self, objective, phi, truncate=True):
@@ -289,16 +290,14 @@ def _spread(values):
 def _zeroth_row(study, phi):
     """The zeroth-order estimate (:func:`sims.tuning.zeroth_order`) at ``phi`` on paired batches of the
     --gradient-seeds: each antithetic pair's central difference along its draw, a sample per pair."""
-    from sims import tuning
-
     args = study.args
     per_pair = {p: [] for p in study.leaves.paths}
     seconds = []
     for seed in args.gradient_seeds:
         obj = study.objective(seed, 0, study.sigma_1d, paired=True)
         t0 = time.perf_counter()
-        scores, _ = study.scores(obj, tuning.coordinates(obj, phi), window=0, truncate=True)
-        z = jax.device_get(tuning.zeroth_order(obj, scores))
+        (_, aux), _ = study.value_and_grad(obj, kind="zeroth")(phi)
+        z = jax.device_get(aux["zeroth_grads"])
         seconds.append(time.perf_counter() - t0)
         for p in study.leaves.paths:
             per_pair[p].append(np.asarray(z[p]))

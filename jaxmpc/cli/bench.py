@@ -220,9 +220,8 @@ def _run_rollout(args):
 
     import jax.numpy as jnp
 
-    from sims import benchmark
-
     from jaxmpc import compilation
+    from sims import benchmark
 
     compilation.check_dispatch(args.dispatch)
     dtype = jnp.float64 if args.dtype == "float64" else jnp.float32
