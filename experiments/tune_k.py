@@ -47,7 +47,7 @@ PATH = "footsteps.k_feedback"
 def build_parser():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--parts", type=argtypes.names(PARTS), default=list(PARTS), help=f"comma-separated parts (default {','.join(PARTS)})")
-    p.add_argument("--robots", type=int, default=4, help="rollouts in the objective's batch, even (default 4)")
+    p.add_argument("--robots", type=argtypes.even(2), default=4, help="rollouts in the objective's batch, even (default 4)")
     p.add_argument("--duration", type=float, default=0.5, help="simulated time per rollout [s] (default 0.5)")
     p.add_argument("--start", type=float, default=0.0, help="time left out of the score [s] (default 0)")
     p.add_argument("--seed", type=int, default=0, help="seed of the batch (default 0)")
@@ -244,8 +244,6 @@ def _plot(results, out_dir):
 
 def main(argv=None):
     args = build_parser().parse_args(argv)
-    if args.robots < 2 or args.robots % 2:
-        raise SystemExit("--robots must be even and at least 2")
     if args.dtype == "float64":
         jax.config.update("jax_enable_x64", True)
     from jaxmpc.params import default_params

@@ -64,7 +64,7 @@ def build_parser():
     p.add_argument("--task", default="push_recovery", help="tuning task (default push_recovery)")
     p.add_argument("--duration", type=float, default=None, help="rollout length [s] (default: the task's; its "
                    "scenario times are scaled to it)")
-    p.add_argument("--robots", type=int, default=4, help="robots per batch, even (default 4)")
+    p.add_argument("--robots", type=argtypes.even(2), default=4, help="robots per batch, even (default 4)")
     p.add_argument("--held-out", type=int, default=8, help="held-out robots, a multiple of --robots (default 8)")
     p.add_argument("--dtype", choices=("float32", "float64"), default="float64", help="dtype (default float64)")
     p.add_argument("--window", type=int, default=None, help="estimator window [MPC steps] (default: the task's)")
@@ -480,8 +480,6 @@ def _plot(results, out_dir):
 
 def main(argv=None):
     args = build_parser().parse_args(argv)
-    if args.robots < 2 or args.robots % 2:
-        raise SystemExit("--robots must be even and at least 2")
     if args.dtype == "float64":
         jax.config.update("jax_enable_x64", True)
     if args.cache_dir:

@@ -10,6 +10,7 @@ Public names:
   positive(kind)        a number of ``kind`` (int or float), finite and > 0.
   positive_int, positive_float   ``positive(int)``, ``positive(float)``.
   at_least(kind, low)   a finite number >= low.
+  even(low)             an even integer >= low (a batch of antithetic pairs).
   positive_ints         comma-separated integers >= 1, as a list.
   names(allowed)        comma-separated names from ``allowed``, as a list.
   choice(names, what)   one name from ``names``.
@@ -37,6 +38,7 @@ __all__ = [
     "positive_int",
     "positive_float",
     "at_least",
+    "even",
     "positive_ints",
     "names",
     "choice",
@@ -95,6 +97,26 @@ def at_least(kind, low):
             _fail(f"must be a number >= {low}, got {text!r}")
         return value
 
+    return parse
+
+
+def even(low):
+    """The type of an even integer greater than or equal to ``low``.
+
+    Batches of antithetic pairs (``sims.tuning.Batch``) hold an even number
+    of robots.
+    """
+
+    def parse(text):
+        try:
+            value = int(text)
+        except ValueError:
+            _fail(f"must be an even integer >= {low}, got {text!r}")
+        if value < low or value % 2:
+            _fail(f"must be an even integer >= {low} (antithetic pairs), got {text!r}")
+        return value
+
+    parse.__name__ = f"even_at_least_{low}"
     return parse
 
 

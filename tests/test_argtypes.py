@@ -19,6 +19,13 @@ def test_positive_refuses_the_rest(kind, text):
         argtypes.positive(kind)(text)
 
 
+def test_even():
+    assert argtypes.even(2)("4") == 4 and argtypes.even(0)("0") == 0
+    for low, bad in ((2, "0"), (2, "3"), (0, "-2"), (0, "1"), (2, "2.0"), (2, "x")):
+        with pytest.raises(argparse.ArgumentTypeError, match=f"must be an even integer >= {low}"):
+            argtypes.even(low)(bad)
+
+
 def test_positive_ints():
     assert argtypes.positive_ints("1, 16,256") == [1, 16, 256]
     for bad in ("", "0,4", "a", "1,-1"):

@@ -322,8 +322,6 @@ def _args(argv):
         (["--task", TASK, "--vx", "0,1"], "--vx does not apply with --task"),
         (["--task", TASK, "--friction", "0.5"], "--friction does not apply with --task"),
         (["--held-out", "4"], "--held-out applies only with --task"),
-        (["--task", TASK, "--held-out", "3"], "--held-out must be even"),
-        (["--task", TASK, "--robots", "3"], "--robots must be even"),
     ],
 )
 def test_task_options_are_checked_before_anything_runs(argv, message):
@@ -339,6 +337,13 @@ def test_without_a_task_the_options_keep_their_defaults():
     assert args.seed == 0 and args.task is None and args.window is None and args.held_out is None
     with pytest.raises(SystemExit):
         _args(["--task", "nope"])
+
+
+@pytest.mark.parametrize("argv", [["--held-out", "3"], ["--robots", "3"], ["--robots", "0"]])
+def test_batch_sizes_are_refused_unless_even(argv, capsys):
+    with pytest.raises(SystemExit):
+        _args(["--task", TASK, *argv])
+    assert f"argument {argv[0]}: must be an even integer" in capsys.readouterr().err
 
 
 # ---------------------------------------------------------------- the closed loop (one compiled gradient program)

@@ -59,7 +59,7 @@ def add_arguments(parser):
     parser.add_argument("--optimizer", choices=("adam", "sgd"), default="adam", help="optax optimiser (default adam)")
     parser.add_argument("--lr", type=argtypes.positive_float, default=0.005,
                         help="learning rate, in optimiser coordinates (default 0.005)")
-    parser.add_argument("--robots", type=argtypes.positive_int, default=None,
+    parser.add_argument("--robots", type=argtypes.even(2), default=None,
                         help=f"rollouts per evaluation, even (default {d['robots']}; a task's training batch)")
     parser.add_argument("--duration", type=argtypes.positive_float, default=None,
                         help=f"simulated time per rollout [s] (default {d['duration']}; a task's own, its scenario "
@@ -97,7 +97,7 @@ def add_arguments(parser):
                         help="with --task: the gradient estimator, "
                         + "; ".join(f"{k}: {v}" for k, v in sim_catalog.GRADIENT_ESTIMATORS.items())
                         + " (default first)")
-    parser.add_argument("--held-out", type=argtypes.at_least(int, 0), default=None, metavar="N",
+    parser.add_argument("--held-out", type=argtypes.even(0), default=None, metavar="N",
                         help="with --task: robots of the held-out batch, even, 0 for none (default: the task's)")
     parser.add_argument("--sweep", type=argtypes.at_least(int, 2), default=None, metavar="N",
                         help="also evaluate N values of the (single, scalar) tuned leaf in one parallel batch "
@@ -134,10 +134,6 @@ def check(args):
         if given:
             raise ValueError(f"--{given[0].replace('_', '-')} does not apply with --task (the task draws its robots "
                              "and scores them; only --robots, --duration and --seed choose its training batch)")
-    if args.robots is not None and (args.robots < 2 or args.robots % 2):
-        raise ValueError(f"--robots must be even and at least 2 (antithetic pairs), got {args.robots}")
-    if args.held_out is not None and args.held_out % 2:
-        raise ValueError(f"--held-out must be even (antithetic pairs) or 0, got {args.held_out}")
     if args.start is not None and args.duration is not None and args.start >= args.duration:
         raise ValueError(f"--start {args.start:g} must be shorter than --duration {args.duration:g}")
     for path, sigma in args.smoothing:
