@@ -11,7 +11,8 @@
 #                    cmeel.prefix tree holding only the libraries pinocchio's module loads
 #     PARTS="rollout qp rbd walk_report tune" bash experiments/gpu_session.sh
 #     PARTS="sweep robustness" bash experiments/gpu_session.sh
-#     PARTS="tune_task" bash experiments/gpu_session.sh     (issue 21's 1-D result at full size)
+#     PARTS="tune_task" bash experiments/gpu_session.sh     (issue 21's 1-D result at full size; TASK_FROM=DIR
+#                                                           resumes an earlier call's, committed under DIR)
 #     PARTS="tune_task_mixed" bash experiments/gpu_session.sh   (the same with the mixed estimator, on the sweep
 #                                                               of tune_task: this call's or TASK_SWEEP's)
 # The brax environment's parts are not here: brax's dependencies (flax, orbax and tensorstore) are
@@ -50,7 +51,10 @@ part qp "${T_QP:-110}" python3 -m jaxmpc.cli bench qp ${QP_ARGS:---cpu-problems 
 part rbd "${T_RBD:-60}" python3 experiments/bench_rbd.py --device gpu --robots solo12,go2 --min-time 0.3 --json "$W/rbd.json"
 part walk_report "${T_WALK:-80}" python3 experiments/walk_report.py --random 64 --duration 10 --out "$W/walk_report.json"
 part tune "${T_TUNE:-110}" python3 experiments/tune_k.py --parts cost --robots ${TUNE_ROBOTS:-512} --duration 1.0 --dtype float32 --out "$W/tune"
-part tune_task "${T_TASK:-500}" python3 experiments/tune_task.py --parts sweep,tune1d --estimators truncated --robots ${TASK_ROBOTS:-256} --held-out ${TASK_HELD_OUT:-1024} --dtype float32 --out "$W/tune_task"
+# tune_task resumes from TASK_FROM (a folder of an earlier call's results.json, committed) when set: the
+# sweep's calls and tune1d's starts logged there with the same settings are not run again.
+if [ -n "${TASK_FROM:-}" ] && [ -f "$TASK_FROM/results.json" ]; then mkdir -p "$W/tune_task" && cp "$TASK_FROM/results.json" "$W/tune_task/"; fi
+part tune_task "${T_TASK:-500}" python3 experiments/tune_task.py --parts sweep,tune1d --estimators truncated --robots ${TASK_ROBOTS:-256} --held-out ${TASK_HELD_OUT:-1024} --points-per-call ${TASK_POINTS:-8} --dtype float32 --out "$W/tune_task"
 # The mixed estimator's 1-D runs against the same sweep (copied: tune1d reads the sweep's budget and best):
 # this call's tune_task part, else TASK_SWEEP (default experiments/results/tune_task_gpu/results.json, an
 # earlier call's, committed), so that the two parts can take a call each.
@@ -58,7 +62,7 @@ mkdir -p "$W/tune_task_mixed"
 SWEEP_FROM="$W/tune_task/results.json"
 [ -f "$SWEEP_FROM" ] || SWEEP_FROM=${TASK_SWEEP:-experiments/results/tune_task_gpu/results.json}
 [ -f "$SWEEP_FROM" ] && python3 -c "import json, sys; r = json.load(open(sys.argv[1])); json.dump(dict(sweep=r['sweep']), open(sys.argv[2], 'w'))" "$SWEEP_FROM" "$W/tune_task_mixed/results.json"
-part tune_task_mixed "${T_TASK_MIXED:-400}" python3 experiments/tune_task.py --parts tune1d --tune-estimator mixed --robots ${TASK_ROBOTS:-256} --held-out ${TASK_HELD_OUT:-1024} --dtype float32 --out "$W/tune_task_mixed"
+part tune_task_mixed "${T_TASK_MIXED:-400}" python3 experiments/tune_task.py --parts tune1d --tune-estimator mixed --robots ${TASK_ROBOTS:-256} --held-out ${TASK_HELD_OUT:-1024} --points-per-call ${TASK_POINTS:-8} --dtype float32 --out "$W/tune_task_mixed"
 part sweep "${T_SWEEP:-270}" python3 experiments/sweep_k.py --chunk ${SWEEP_CHUNK:-4096} --out "$W/sweep_k" --json "$W/sweep_k.json" --no-progress
 part robustness "${T_ROBUST:-270}" python3 experiments/robustness.py --seeds ${ROBUST_SEEDS:-128} --chunk ${ROBUST_CHUNK:-4096} --out "$W/robustness" --json "$W/robustness.json" --no-progress
 tar czf "$OUT/results.tgz" -C "$W" .

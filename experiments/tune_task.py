@@ -26,9 +26,10 @@ into batches of that size) and every part tunes the same three leaves, the
 optimiser masked to k in the 1-D parts: a compiled program for each estimator
 (the per-window gradients, truncated and exact, unless --estimators leaves one
 out; the scores alone for the zeroth-order kind) and one for the objective at
-two points. Figures go to --out/results.json
-after every item, and the parts may run in separate calls into one --out
-(tune1d reads the sweep's). The CPU-sized 1-D run (2 robots x 1 s, 4
+--points-per-call points. Figures go to --out/results.json after every item, and the parts may run in separate calls into one --out
+(tune1d reads the sweep's); a run into an --out whose last run had the same
+settings (RESUME_SETTINGS) keeps the sweep's calls and tune1d's starts
+already logged and runs the rest. The CPU-sized 1-D run (2 robots x 1 s, 4
 held-out robots, float64; about 35 minutes on a shared 2-core CPU):
 
     .venv/bin/python experiments/tune_task.py --parts sweep,tune1d --duration 1 --robots 2 --held-out 4 --out out/t1
@@ -56,6 +57,10 @@ K = "footsteps.k_feedback"
 W = "mpc.state_weights"
 APEX = "swing.apex_height"
 LEAVES = f"{K},log:{W},log:{APEX}"
+RESUME_SETTINGS = ("task", "duration", "robots", "held_out", "dtype", "window", "clip", "tune_estimator", "sigma_k",
+                   "sweep_points", "sweep_range", "budget", "lr")
+"""The settings that decide the sweep's and tune1d's figures: a rerun into the same --out with all of them
+equal keeps the rows already logged."""
 
 
 def build_parser():
@@ -84,6 +89,9 @@ def build_parser():
                    "(default 0.005,0.01,0.02)")
     p.add_argument("--fd-log-step", type=float, default=0.1, help="central-difference step of the log leaves "
                    "(default 0.1)")
+    p.add_argument("--points-per-call", type=argtypes.positive_int, default=2,
+                   help="points of the parameters each compiled call simulates, --robots robots each (default 2; "
+                        "on a GPU 8-16 fill it better)")
     p.add_argument("--sweep-points", type=int, default=16, help="grid points of k (default 16)")
     p.add_argument("--sweep-range", type=argtypes.values, default=[-0.05, 0.2], help="grid range of k (default -0.05,0.2)")
     p.add_argument("--starts", type=argtypes.values, default=[0.0, 0.03, 0.15], help="start values of k (default 0,0.03,0.15)")
@@ -188,7 +196,7 @@ class Study:
 
         scores, fallen = [], []
         for obj in objectives:
-            _, aux = tuning.sweep_points(self.forward, obj, points, 2)
+            _, aux = tuning.sweep_points(self.forward, obj, points, self.args.points_per_call)
             scores.append(aux["score"])
             fallen.append(np.sum(aux["fallen"], axis=1))
         scores = np.concatenate(scores, axis=1)
@@ -309,22 +317,40 @@ def _zeroth_row(study, phi):
                 mean_by_leaf={p: x.mean(axis=0).tolist() for p, x in per_pair.items()}, spread=_spread(k))
 
 
-def sweep_part(study, log):
-    """The held-out and the (smoothed) training objective on the grid of k."""
+def sweep_part(study, log, done=()):
+    """The held-out and the (smoothed) training objective on the grid of k, --points-per-call points at a time.
+
+    Each call's figures are logged as they come; ``done`` holds the logged rows
+    of an earlier run of the same settings, whose points are not run again.
+    """
     args = study.args
     grid = np.linspace(args.sweep_range[0], args.sweep_range[1], args.sweep_points)
-    points = [study.point(x) for x in grid]
-    t0 = time.perf_counter()
-    held, _, fallen = study.held_out(points)
-    held_s = time.perf_counter() - t0
-    train, _, train_fallen = study.values([study.train], points)
+    chunk = args.points_per_call
+    rows = {tuple(r["k"]): r for r in done}
+    parts = []
+    for i in range(0, len(grid), chunk):
+        ks = grid[i:i + chunk]
+        row = rows.get(tuple(ks.tolist()))
+        if row is None:
+            points = [study.point(x) for x in ks]
+            t0 = time.perf_counter()
+            held, _, fallen = study.held_out(points)
+            held_s = time.perf_counter() - t0
+            train, _, train_fallen = study.values([study.train], points)
+            row = dict(k=ks.tolist(), held_out=held.tolist(), held_out_fallen=fallen.tolist(),
+                       training=train.tolist(), training_fallen=train_fallen.tolist(), seconds=held_s)
+            log(row)
+        parts.append(row)
+    held = np.concatenate([r["held_out"] for r in parts])
+    train = np.concatenate([r["training"] for r in parts])
     best = int(np.argmin(held))
-    row = dict(k=grid.tolist(), held_out=held.tolist(), held_out_fallen=fallen.tolist(), training=train.tolist(),
-               training_fallen=train_fallen.tolist(), best_k=float(grid[best]), best_held_out=float(held[best]),
-               training_best_k=float(grid[int(np.argmin(train))]),
-               robot_seconds=float(len(grid) * len(study.held) * study.robot_seconds), seconds=held_s)
-    log(row)
-    return row
+    return dict(k=grid.tolist(), held_out=held.tolist(), training=train.tolist(),
+                held_out_fallen=[f for r in parts for f in r["held_out_fallen"]],
+                training_fallen=[f for r in parts for f in r["training_fallen"]],
+                best_k=float(grid[best]), best_held_out=float(held[best]),
+                training_best_k=float(grid[int(np.argmin(train))]),
+                robot_seconds=float(len(grid) * len(study.held) * study.robot_seconds),
+                seconds=float(sum(r["seconds"] for r in parts)))
 
 
 def _masked_adam(study, rates):
@@ -336,32 +362,43 @@ def _masked_adam(study, rates):
     return optax.multi_transform(transforms, labels)
 
 
-def tune1d_part(study, sweep, log):
-    """adam on k from each start within the budget; the end on the held-out set."""
+def tune1d_part(study, sweep, log, done=()):
+    """adam on k from each start within the budget; then every start's ends on the held-out set at once.
+
+    ``done`` holds the logged rows of an earlier run of the same settings, whose
+    starts are not run again.
+    """
     from sims import tuning
 
     args = study.args
     evaluations = int(args.budget * sweep["robot_seconds"] // study.robot_seconds)
     steps = max(evaluations - 1, 0)
+    finished = {(r["k0"], r["steps"]): r for r in done if "k0" in r}
     rows = []
     for k0 in args.starts:
+        if (k0, steps) in finished:
+            rows.append(finished[(k0, steps)])
+            continue
         optimizer = _masked_adam(study, {K: args.lr, W: 0.0, APEX: 0.0})
         t0 = time.perf_counter()
         phi, history = tuning.tune(study.value_and_grad(study.train), study.point(k0), study.leaves, optimizer, steps,
                                    progress=False)
-        seconds = time.perf_counter() - t0
-        ends = [study.point(history[-1]["values"][K]), study.point(min(history, key=lambda e: e["loss"])["values"][K])]
-        held, _, fallen = study.held_out(ends)
         row = dict(k0=k0, lr=args.lr, steps=steps, k=[e["values"][K] for e in history],
                    loss=[e["loss"] for e in history], grad=[e["grad"][K] for e in history],
-                   nonfinite=[e.get("nonfinite_windows") for e in history],
-                   final_k=history[-1]["values"][K], final_held_out=float(held[0]), final_fallen=int(fallen[0]),
-                   best_train_k=ends[1][K].item(), best_train_held_out=float(held[1]),
-                   over_sweep_best=float(held[0] / sweep["best_held_out"]),
+                   nonfinite=[e.get("nonfinite_windows") for e in history], final_k=history[-1]["values"][K],
+                   best_train_k=min(history, key=lambda e: e["loss"])["values"][K],
                    robot_seconds=float(len(history) * study.robot_seconds),
-                   sweep_robot_seconds=sweep["robot_seconds"], seconds=seconds)
+                   sweep_robot_seconds=sweep["robot_seconds"], seconds=time.perf_counter() - t0)
         rows.append(row)
         log(row)
+    # Both ends of every start in as few calls as the forward program's points allow.
+    t0 = time.perf_counter()
+    held, _, fallen = study.held_out([study.point(r[end]) for r in rows for end in ("final_k", "best_train_k")])
+    for i, row in enumerate(rows):
+        row.update(final_held_out=float(held[2 * i]), final_fallen=int(fallen[2 * i]),
+                   best_train_held_out=float(held[2 * i + 1]), over_sweep_best=float(held[2 * i] / sweep["best_held_out"]))
+    log(dict(ends=[[r["final_k"], r["best_train_k"]] for r in rows], held_out=held.tolist(),
+             seconds=time.perf_counter() - t0))
     return rows
 
 
@@ -452,7 +489,7 @@ def _plot(results, out_dir):
         if results.get("tune1d"):
             axes[2].axvline(results["tune1d"][0]["sweep_robot_seconds"] / 4, color="gray", ls=":",
                             label="a quarter of the sweep's")
-        axes[2].legend(fontsize=7)
+            axes[2].legend(fontsize=7)
         fig.tight_layout()
         fig.savefig(os.path.join(out_dir, "tune1d.png"), dpi=120)
         plt.close(fig)
@@ -478,6 +515,15 @@ def _plot(results, out_dir):
         plt.close(fig)
 
 
+def resumed_log(previous, args):
+    """The rows ``previous`` (an earlier run's results.json) logged by part, if its settings were ``args``'
+    in every one of RESUME_SETTINGS; else ``{}`` (nothing is kept)."""
+    settings = previous.get("settings")
+    if settings is None or any(settings.get(name) != getattr(args, name) for name in RESUME_SETTINGS):
+        return {}
+    return previous.get("log", {})
+
+
 def main(argv=None):
     args = build_parser().parse_args(argv)
     if args.dtype == "float64":
@@ -489,6 +535,7 @@ def main(argv=None):
     os.makedirs(args.out, exist_ok=True)
     path = os.path.join(args.out, "results.json")
     results = json.load(open(path)) if os.path.exists(path) else {}
+    previous = dict(results)
     results.update(settings=vars(args), device=str(jax.devices()[0]))
     study = Study(args)
     results["task"] = dict(name=study.task.name, duration=study.task.duration, window=study.window,
@@ -502,16 +549,19 @@ def main(argv=None):
 
         return log
 
+    done = resumed_log(previous, args)
+    if not done:
+        results.pop("log", None)
     for part in args.parts:
         t0 = time.perf_counter()
         if part == "gradient":
             results["gradient"] = gradient_part(study, logger(part))
         elif part == "sweep":
-            results["sweep"] = sweep_part(study, logger(part))
+            results["sweep"] = sweep_part(study, logger(part), done.get(part, []))
         elif part == "tune1d":
             if "sweep" not in results:
                 raise SystemExit("tune1d needs the sweep part's figures (its budget and best): run it first")
-            results["tune1d"] = tune1d_part(study, results["sweep"], logger(part))
+            results["tune1d"] = tune1d_part(study, results["sweep"], logger(part), done.get(part, []))
         else:
             results["many"] = many_part(study, logger(part))
         results.setdefault("part_seconds", {})[part] = time.perf_counter() - t0

@@ -1,0 +1,123 @@
+"""experiments/tune_task.py: the sweep and the 1-D part resume from the rows an interrupted run logged.
+
+The study is a stand-in with a quadratic objective in k (no simulation): what
+is checked is which points and starts run again and that the resumed figures
+equal those of a run that was not interrupted.
+"""
+
+import importlib.util
+import os
+
+import numpy as np
+import pytest
+
+from jaxmpc.params import default_params
+from sims import tuning
+
+
+def _script():
+    path = os.path.join(os.path.dirname(__file__), "..", "experiments", "tune_task.py")
+    spec = importlib.util.spec_from_file_location("tune_task", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+script = _script()
+K = script.K
+
+
+def _objective(k):
+    return 0.1 + (k - 0.03) ** 2
+
+
+class Interrupted(Exception):
+    pass
+
+
+class Stand_in:
+    """The parts' view of ``Study``: points, held-out and training values, value_and_grad, robot-seconds."""
+
+    def __init__(self, argv, fail_after=None):
+        self.args = script.build_parser().parse_args(["--out", "unused", *argv])
+        params = default_params()
+        self.leaves = tuning.parse_leaves(script.LEAVES, params)
+        self.start = tuning.fresh_point(self.leaves.from_params({p: tuning.get_leaf(params, p)
+                                                                 for p in self.leaves.paths}))
+        self.held, self.train, self.robot_seconds = ["a", "b"], "train", 1.0
+        self.calls, self.fail_after = [], fail_after
+
+    def point(self, k):
+        return tuning.fresh_point(dict(self.start, **{K: np.float32(k)}))
+
+    def values(self, objectives, points):
+        ks = [float(p[K]) for p in points]
+        if self.fail_after is not None and len(self.calls) >= self.fail_after:
+            raise Interrupted
+        self.calls.append(ks)
+        j = np.array([_objective(k) for k in ks])
+        return j, j[:, None], np.zeros(len(ks), int)
+
+    def held_out(self, points):
+        return self.values(self.held, points)
+
+    def value_and_grad(self, objective):
+        def value_and_grad(phi):
+            k = phi[K]
+            grad = {p: np.zeros_like(v) for p, v in phi.items()}
+            grad[K] = 2 * (k - 0.03)
+            return (_objective(k), dict(fallen=np.zeros(2, int))), grad
+
+        if self.fail_after is not None and len(self.calls) >= self.fail_after:
+            raise Interrupted
+        self.calls.append("tune")
+        return value_and_grad
+
+
+SWEEP = ["--sweep-points", "5", "--points-per-call", "2", "--budget", "0.4", "--starts", "0,0.15"]
+
+
+def _logger(rows):
+    return rows.append
+
+
+def test_an_interrupted_sweep_runs_only_the_calls_it_had_not_logged():
+    whole = script.sweep_part(Stand_in(SWEEP), _logger([]))
+    logged = []
+    with pytest.raises(Interrupted):
+        script.sweep_part(Stand_in(SWEEP, fail_after=3), _logger(logged))
+    # A call is the held-out set's then the training batch's values of its points: the second call's
+    # held-out figures came before the interruption, its row did not.
+    assert [row["k"] for row in logged] == [pytest.approx([-0.05, 0.0125])]
+    study = Stand_in(SWEEP)
+    resumed = script.sweep_part(study, _logger(logged), done=list(logged))
+    assert study.calls == [pytest.approx(ks) for ks in ([0.075, 0.1375], [0.075, 0.1375], [0.2], [0.2])]
+    assert resumed == dict(whole, seconds=resumed["seconds"])
+    assert resumed["best_k"] == pytest.approx(0.0125) and len(resumed["held_out"]) == 5
+
+
+def test_an_interrupted_tune1d_runs_only_the_starts_it_had_not_logged():
+    sweep = script.sweep_part(Stand_in(SWEEP), _logger([]))
+    whole = script.tune1d_part(Stand_in(SWEEP), sweep, _logger([]))
+    assert [row["k0"] for row in whole] == [0.0, 0.15] and whole[0]["steps"] == 3  # 4 of the sweep's 10 robot-seconds
+    logged = []
+    with pytest.raises(Interrupted):
+        script.tune1d_part(Stand_in(SWEEP, fail_after=1), sweep, _logger(logged))
+    assert [row["k0"] for row in logged] == [0.0]
+    study = Stand_in(SWEEP)
+    resumed = script.tune1d_part(study, sweep, _logger(logged), done=list(logged))
+    ends = [whole[i][end] for i in (0, 1) for end in ("final_k", "best_train_k")]
+    assert study.calls == ["tune", pytest.approx(ends)]
+    for a, b in zip(resumed, whole):
+        assert a["final_held_out"] == pytest.approx(b["final_held_out"]) and a["k"] == pytest.approx(b["k"])
+    assert resumed[0]["over_sweep_best"] == pytest.approx(resumed[0]["final_held_out"] / sweep["best_held_out"])
+
+
+def test_only_a_run_of_the_same_settings_is_resumed():
+    args = script.build_parser().parse_args(["--out", "x", "--robots", "4"])
+    previous = dict(settings=vars(args), log=dict(sweep=[dict(k=[0.0])]))
+    assert script.resumed_log(previous, args) == previous["log"]
+    assert script.resumed_log(dict(previous, settings=dict(vars(args), robots=8)), args) == {}
+    assert script.resumed_log(dict(log=previous["log"]), args) == {}
+    other = script.build_parser().parse_args(["--out", "y", "--robots", "4", "--points-per-call", "8"])
+    assert script.resumed_log(previous, other) == previous["log"]
