@@ -62,6 +62,8 @@ mkdir -p "$W/tune_task_mixed"
 SWEEP_FROM="$W/tune_task/results.json"
 [ -f "$SWEEP_FROM" ] || SWEEP_FROM=${TASK_SWEEP:-experiments/results/tune_task_gpu/results.json}
 [ -f "$SWEEP_FROM" ] && python3 -c "import json, sys; r = json.load(open(sys.argv[1])); json.dump(dict(sweep=r['sweep']), open(sys.argv[2], 'w'))" "$SWEEP_FROM" "$W/tune_task_mixed/results.json"
+# TASK_MIXED_FROM (an earlier call's tune_task_mixed folder, committed) resumes that part's starts instead.
+if [ -n "${TASK_MIXED_FROM:-}" ] && [ -f "$TASK_MIXED_FROM/results.json" ]; then cp "$TASK_MIXED_FROM/results.json" "$W/tune_task_mixed/"; fi
 part tune_task_mixed "${T_TASK_MIXED:-400}" python3 experiments/tune_task.py --parts tune1d --tune-estimator mixed --robots ${TASK_ROBOTS:-256} --held-out ${TASK_HELD_OUT:-1024} --points-per-call ${TASK_POINTS:-8} --dtype float32 --out "$W/tune_task_mixed"
 part sweep "${T_SWEEP:-270}" python3 experiments/sweep_k.py --chunk ${SWEEP_CHUNK:-4096} --out "$W/sweep_k" --json "$W/sweep_k.json" --no-progress
 part robustness "${T_ROBUST:-270}" python3 experiments/robustness.py --seeds ${ROBUST_SEEDS:-128} --chunk ${ROBUST_CHUNK:-4096} --out "$W/robustness" --json "$W/robustness.json" --no-progress
