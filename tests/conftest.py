@@ -32,6 +32,7 @@ processes and the commands they start held up to 18.6 GB together.
 import contextlib
 import ctypes
 import gc
+import importlib.util
 import os
 
 os.environ.setdefault("JAX_DISABLE_MOST_OPTIMIZATIONS", "1")
@@ -76,3 +77,12 @@ def xla_optimisations():
     """``with xla_optimisations(disabled):`` compiles the block with most of XLA's optimisations off (True)
     or all of them on (False), then restores the suite's setting."""
     return _optimisations
+
+
+def load_experiment(name: str):
+    """The script ``experiments/<name>.py`` as a module (the folder is not a package)."""
+    path = os.path.join(os.path.dirname(__file__), "..", "experiments", f"{name}.py")
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module

@@ -404,20 +404,12 @@ def test_command_line_resumes_the_finished_sweep_and_plots_it(swept, capsys):
     only = sweep_cli.run(parser.parse_args(["--out", str(swept["out"]), "--plots-only"]))
     assert "runs" not in only and only["plots"] == figures["plots"]
 
-def _sweep_k():
-    import importlib.util
-
-    path = os.path.join(os.path.dirname(__file__), "..", "experiments", "sweep_k.py")
-    spec = importlib.util.spec_from_file_location("sweep_k", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
 def test_sweep_k_script_sweeps_4096_runs_and_plots_existing_results(params, swept, tmp_path, capsys):
     from jaxmpc import cli
 
-    script = _sweep_k()
+    from conftest import load_experiment
+
+    script = load_experiment("sweep_k")
     args = cli.build_parser().parse_args(script.command([]))
     runs = sweep.make_runs(sweep_cli.spec_from_args(args), params)
     assert len(runs) == 4096 and sweep_cli.config_from_args(args).duration == 5.0

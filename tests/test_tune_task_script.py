@@ -5,25 +5,14 @@ is checked is which points and starts run again and that the resumed figures
 equal those of a run that was not interrupted.
 """
 
-import importlib.util
-import os
-
 import numpy as np
 import pytest
+from conftest import load_experiment
 
 from jaxmpc.params import default_params
 from sims import tuning
 
-
-def _script():
-    path = os.path.join(os.path.dirname(__file__), "..", "experiments", "tune_task.py")
-    spec = importlib.util.spec_from_file_location("tune_task", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-script = _script()
+script = load_experiment("tune_task")
 K = script.K
 
 
