@@ -430,9 +430,12 @@ def test_the_zeroth_order_and_mixed_estimates_through_the_closed_loop(task, para
 
 
 def test_jaxmpc_tune_task_tunes_on_the_training_batch_and_reports_the_held_out_one(tmp_path):
+    """The pathwise estimator, then ``--gradient mixed`` on the same programs (a compilation cache of the
+    test's own keeps the second run from compiling them again)."""
     from test_commands import jaxmpc
 
-    env = dict(os.environ, JAXMPC_CACHE="off", PYTHONUNBUFFERED="1")
+    env = dict(os.environ, JAXMPC_CACHE_DIR=str(tmp_path / "cache"), PYTHONUNBUFFERED="1")
+    env.pop("JAXMPC_CACHE", None)
     out = tmp_path / "tune"
     argv = ["tune", "--task", TASK, "--duration", str(DURATION), "--robots", str(N_ROBOTS), "--held-out", "2",
             "--window", str(WINDOW), "--steps", "1", "--sweep", "2", "--sweep-range=0,0.1", "--no-progress",
@@ -462,6 +465,13 @@ def test_jaxmpc_tune_task_tunes_on_the_training_batch_and_reports_the_held_out_o
     other[other.index("--window") + 1] = "25"
     proc = jaxmpc(other, env, tmp_path, check=False)
     assert proc.returncode == 2 and "window" in proc.stderr and "differ" in proc.stderr, proc.stderr
+    mixed = tmp_path / "mixed"
+    proc = jaxmpc([*argv[:-1], str(mixed), "--gradient", "mixed"], env, tmp_path)
+    figures = json.loads((mixed / "tune.json").read_text())
+    assert figures["estimator"] == dict(window=WINDOW, clip=float("inf"), kind="mixed")
+    grads = [e["grad"][K] for e in figures["history"]]
+    assert len(grads) == 2 and np.all(np.isfinite(grads)) and any(g != 0 for g in grads), grads
+    assert "estimator: mixed, pathwise" in proc.stdout, proc.stdout
 
 
 def test_jaxmpc_tune_task_with_the_zeroth_order_estimator(tmp_path):
