@@ -58,7 +58,7 @@ W = "mpc.state_weights"
 APEX = "swing.apex_height"
 LEAVES = f"{K},log:{W},log:{APEX}"
 RESUME_SETTINGS = ("task", "duration", "robots", "held_out", "dtype", "window", "clip", "tune_estimator", "sigma_k",
-                   "sweep_points", "sweep_range", "budget", "lr")
+                   "sweep_points", "sweep_range", "budget", "lr", "resample")
 """The settings that decide the sweep's and tune1d's figures: a rerun into the same --out with all of them
 equal keeps the rows already logged."""
 
@@ -77,6 +77,9 @@ def build_parser():
     p.add_argument("--tune-estimator", choices=tuple(catalog.GRADIENT_ESTIMATORS), default="first",
                    help="the gradient estimator of tune1d and many (sims.tuning.Estimator's kind; zeroth and mixed "
                         "train on antithetic pairs of one scenario each; default first)")
+    p.add_argument("--resample", action="store_true",
+                   help="tune1d draws a fresh training batch (the training seed's next robots) at every evaluation "
+                        "instead of reusing one (stochastic gradient descent over scenarios)")
     p.add_argument("--sigma-k", type=float, default=0.01, help="smoothing sigma of k [s] (default 0.01)")
     p.add_argument("--sigma-log", type=float, default=0.1, help="smoothing sigma of the log leaves in 'many' "
                    "(default 0.1)")
@@ -172,16 +175,30 @@ class Study:
 
         return tuning.fresh_point(dict(self.start, **{K: jnp.asarray(k, self.dtype)}))
 
-    def value_and_grad(self, objective, truncate=True, kind=None):
-        """The estimator's ``value_and_grad`` (:func:`sims.tuning.estimate` with ``kind``, default
-        ``--tune-estimator``, ``--clip`` and the window) on the study's compiled programs."""
+    def estimate(self, truncate=True, kind=None):
+        """``estimate(objective, phi)``: :func:`sims.tuning.estimate` with ``kind`` (default
+        ``--tune-estimator``), ``--clip`` and the window, on the study's compiled programs."""
         from sims import tuning
 
         kind = self.kind if kind is None else kind
         estimator = tuning.Estimator(clip=self.args.clip, window=self.window, truncate=truncate, kind=kind)
         program = self.scores if kind == "zeroth" else self.gradients
         gradients = functools.partial(program, window=self.window if kind != "zeroth" else 0, truncate=truncate)
-        return functools.partial(tuning.estimate, objective, estimator=estimator, gradients=gradients)
+        return functools.partial(tuning.estimate, estimator=estimator, gradients=gradients)
+
+    def value_and_grad(self, objective, truncate=True, kind=None):
+        """The estimator's ``value_and_grad(phi)`` on ``objective`` (:meth:`estimate`)."""
+        return functools.partial(self.estimate(truncate, kind), objective)
+
+    def training(self):
+        """tune1d's ``value_and_grad(phi)``: on the training batch, or with --resample on batch ``i`` of
+        the training seed at evaluation ``i`` (:class:`sims.tuning.Resampled`)."""
+        from sims import tuning
+
+        if not self.args.resample:
+            return self.value_and_grad(self.train)
+        return tuning.Resampled(self.estimate(), lambda i: self.objective(
+            self.task.train_seed, i * self.args.robots, self.sigma_1d, paired=self.kind != "first"))
 
     def window_gradients(self, objective, phi, truncate=True):
         """``((scores, aux), grads)``: :func:`sims.tuning.window_gradients` at ``phi``, per robot and window."""
@@ -381,9 +398,8 @@ def tune1d_part(study, sweep, log, done=()):
             continue
         optimizer = _masked_adam(study, {K: args.lr, W: 0.0, APEX: 0.0})
         t0 = time.perf_counter()
-        phi, history = tuning.tune(study.value_and_grad(study.train), study.point(k0), study.leaves, optimizer, steps,
-                                   progress=False)
-        row = dict(k0=k0, lr=args.lr, steps=steps, k=[e["values"][K] for e in history],
+        phi, history = tuning.tune(study.training(), study.point(k0), study.leaves, optimizer, steps, progress=False)
+        row = dict(k0=k0, lr=args.lr, steps=steps, resample=args.resample, k=[e["values"][K] for e in history],
                    loss=[e["loss"] for e in history], grad=[e["grad"][K] for e in history],
                    nonfinite=[e.get("nonfinite_windows") for e in history], final_k=history[-1]["values"][K],
                    best_train_k=min(history, key=lambda e: e["loss"])["values"][K],

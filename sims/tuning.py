@@ -47,6 +47,7 @@ Public names:
   stacked, sweep_points               many points in parallel batches of one size.
   central_difference                  central finite difference along one leaf.
   tune, NonFiniteError                an optax loop with a progress bar, resumable.
+  Resampled                           a value_and_grad on a fresh training batch at every evaluation.
   fresh_point(phi)                    a point as new, strongly typed arrays.
   history_rows, plot_history          its history as a table and a plot.
 
@@ -102,6 +103,7 @@ __all__ = [
     "NonFiniteError",
     "fresh_point",
     "tune",
+    "Resampled",
     "history_rows",
     "plot_history",
 ]
@@ -1055,6 +1057,34 @@ def tune(value_and_grad, phi0: dict, leaves: LeafSpec, optimizer, steps: int, pr
         bar.update(1)
     bar.close()
     return phi, history
+
+
+class Resampled:
+    """``value_and_grad(phi)`` on a fresh training batch at every call, for :func:`tune`.
+
+    A fixed batch of a few robots has an optimum of its own draws (pushes,
+    frictions, commands), which can lie far from the population's; drawing
+    the batch anew at every step makes the run stochastic gradient descent
+    on the expected objective instead. Call ``i`` (counting from ``start``,
+    the step of a resumed run) evaluates
+    ``value_and_grad(objective_at(i), phi)``.
+
+    Args:
+      value_and_grad: ``value_and_grad(objective, phi) -> ((J, aux), g)``,
+        e.g. :func:`estimate` with its estimator bound.
+      objective_at: ``objective_at(i)``, the objective of step ``i``; all of
+        one structure and shapes, so one compiled program serves every step
+        (:func:`sims.tuning_tasks.objective` with ``first = i * n_robots``).
+      start: the step of the first call.
+    """
+
+    def __init__(self, value_and_grad, objective_at, start: int = 0):
+        self.value_and_grad, self.objective_at, self.step = value_and_grad, objective_at, int(start)
+
+    def __call__(self, phi):
+        objective = self.objective_at(self.step)
+        self.step += 1
+        return self.value_and_grad(objective, phi)
 
 
 def history_rows(history, leaves: LeafSpec) -> list:

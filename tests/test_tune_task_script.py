@@ -50,7 +50,7 @@ class Stand_in:
     def held_out(self, points):
         return self.values(self.held, points)
 
-    def value_and_grad(self, objective):
+    def training(self):
         def value_and_grad(phi):
             k = phi[K]
             grad = {p: np.zeros_like(v) for p, v in phi.items()}

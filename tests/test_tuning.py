@@ -208,6 +208,34 @@ def test_a_resumed_tuning_run_continues_the_same_trajectory():
         tuning.tune(_quadratic, phi0, spec, optimizer, 3, progress=False, start=4)
 
 
+def test_resampled_evaluates_step_i_on_objective_i_and_resumes_at_its_start():
+    """SGD on J_i(x) = (x - c_i)^2 with a fresh c_i per step: each evaluation sees its own c_i, so the
+    path is the one computed by hand, and a run resumed at step 2 asks for objectives 2, 3, ... ."""
+    spec = tuning.LeafSpec(paths=("x",), log=(False,))
+    centres = [1.0, -1.0, 2.0, 0.5, 3.0]
+    asked = []
+
+    def objective_at(i):
+        asked.append(i)
+        return centres[i]
+
+    def value_and_grad(c, phi):
+        return ((phi["x"] - c) ** 2, dict(fallen=np.zeros(2, int))), {"x": 2 * (phi["x"] - c)}
+
+    _, history = tuning.tune(tuning.Resampled(value_and_grad, objective_at), {"x": jnp.asarray(0.0)}, spec,
+                             optax.sgd(0.25), 4, progress=False)
+    x, expected = 0.0, []
+    for c in centres:
+        expected.append((x - c) ** 2)
+        x -= 0.25 * 2 * (x - c)
+    assert asked == [0, 1, 2, 3, 4]
+    np.testing.assert_allclose([e["loss"] for e in history], expected, rtol=1e-12)
+    asked.clear()
+    tuning.tune(tuning.Resampled(value_and_grad, objective_at, start=2), {"x": jnp.asarray(0.0)}, spec,
+                optax.sgd(0.25), 4, progress=False, start=2)
+    assert asked == [2, 3, 4]
+
+
 def test_a_non_finite_gradient_stops_the_run_naming_the_step_and_leaf():
     spec = tuning.LeafSpec(paths=("x", "y"), log=(False, False))
     calls = []
