@@ -322,11 +322,35 @@ def _args(argv):
         (["--task", TASK, "--vx", "0,1"], "--vx does not apply with --task"),
         (["--task", TASK, "--friction", "0.5"], "--friction does not apply with --task"),
         (["--held-out", "4"], "--held-out applies only with --task"),
+        (["--resample"], "--resample applies only with --task"),
     ],
 )
 def test_task_options_are_checked_before_anything_runs(argv, message):
     with pytest.raises(ValueError, match=message):
         tune_cli.check(_args(argv))
+
+
+def test_resample_draws_the_next_robots_of_the_training_seed_at_each_evaluation(params):
+    args = _args(["--task", TASK, "--duration", str(DURATION), "--robots", "2", "--held-out", "0", "--resample"])
+    tune_cli.check(args)
+    leaves = tuning.parse_leaves(K, params)
+    objective, held_out, _, objective_at = tune_cli._objectives(args, params, leaves)
+    assert held_out is None
+    same, other = objective_at(0), objective_at(1)
+    assert jax.tree_util.tree_structure(other) == jax.tree_util.tree_structure(objective)
+    for a, b, c in zip(*(jax.tree_util.tree_leaves(o.batch) for o in (objective, same, other))):
+        np.testing.assert_array_equal(a, b)
+        assert a.shape == c.shape
+    task = tuning_tasks.get_task(TASK).with_duration(DURATION)
+    expected = tuning_tasks.scenario_batch(task, objective.setup, task.train_seed, 2, leaves, params, jnp.float64,
+                                           first=2)
+    for a, b in zip(jax.tree_util.tree_leaves(other.batch), jax.tree_util.tree_leaves(expected)):
+        np.testing.assert_array_equal(a, b)
+    assert any(not np.array_equal(a, c) for a, c in zip(jax.tree_util.tree_leaves(objective.batch),
+                                                        jax.tree_util.tree_leaves(other.batch)))
+    args = _args(["--task", TASK, "--robots", "2"])
+    tune_cli.check(args)
+    assert tune_cli._objectives(args, params, leaves)[3] is None
 
 
 def test_without_a_task_the_options_keep_their_defaults():
@@ -430,8 +454,8 @@ def test_the_zeroth_order_and_mixed_estimates_through_the_closed_loop(task, para
 
 
 def test_jaxmpc_tune_task_tunes_on_the_training_batch_and_reports_the_held_out_one(tmp_path):
-    """The pathwise estimator, then ``--gradient mixed`` on the same programs (a compilation cache of the
-    test's own keeps the second run from compiling them again)."""
+    """The pathwise estimator, then ``--gradient mixed --resample`` on the same programs (a compilation
+    cache of the test's own keeps the second run from compiling them again)."""
     from test_commands import jaxmpc
 
     env = dict(os.environ, JAXMPC_CACHE_DIR=str(tmp_path / "cache"), PYTHONUNBUFFERED="1")
@@ -466,9 +490,10 @@ def test_jaxmpc_tune_task_tunes_on_the_training_batch_and_reports_the_held_out_o
     proc = jaxmpc(other, env, tmp_path, check=False)
     assert proc.returncode == 2 and "window" in proc.stderr and "differ" in proc.stderr, proc.stderr
     mixed = tmp_path / "mixed"
-    proc = jaxmpc([*argv[:-1], str(mixed), "--gradient", "mixed"], env, tmp_path)
+    proc = jaxmpc([*argv[:-1], str(mixed), "--gradient", "mixed", "--resample"], env, tmp_path)
     figures = json.loads((mixed / "tune.json").read_text())
-    assert figures["estimator"] == dict(window=WINDOW, clip=float("inf"), kind="mixed")
+    assert figures["estimator"] == dict(window=WINDOW, clip=float("inf"), kind="mixed") and figures["resample"]
+    assert "a fresh training batch at every evaluation" in proc.stdout, proc.stdout
     grads = [e["grad"][K] for e in figures["history"]]
     assert len(grads) == 2 and np.all(np.isfinite(grads)) and any(g != 0 for g in grads), grads
     assert "estimator: mixed, pathwise" in proc.stdout, proc.stdout

@@ -38,7 +38,7 @@ OBJECTIVE_DEFAULTS = dict(robots=8, duration=1.0, start=0.0, gait="walking_trot"
                           energy_weight=0.0, friction=1.0)
 """The defaults of the options that describe the default objective's robots (a task draws its own; of these
 only ``--robots`` and ``--duration`` apply to it, with the task's defaults)."""
-_TASK_ONLY = ("held_out", "gradient")
+_TASK_ONLY = ("held_out", "gradient", "resample")
 
 
 def add_arguments(parser):
@@ -97,6 +97,9 @@ def add_arguments(parser):
                         help="with --task: the gradient estimator, "
                         + "; ".join(f"{k}: {v}" for k, v in sim_catalog.GRADIENT_ESTIMATORS.items())
                         + " (default first)")
+    parser.add_argument("--resample", action="store_true", default=None,
+                        help="with --task: a fresh training batch at every evaluation (the training seed's next "
+                        "--robots robots; stochastic gradient descent over scenarios) instead of one fixed batch")
     parser.add_argument("--held-out", type=argtypes.even(0), default=None, metavar="N",
                         help="with --task: robots of the held-out batch, even, 0 for none (default: the task's)")
     parser.add_argument("--sweep", type=argtypes.at_least(int, 2), default=None, metavar="N",
@@ -165,7 +168,8 @@ def _start_point(args, params, leaves):
 _RECORDED = ("leaves", "init", "optimizer", "lr", "robots", "duration", "start", "gait", "vx", "vy", "wz",
              "base_velocity_std", "velocity_weights", "height_weight", "energy_weight", "smoothing", "friction", "seed",
              "dtype")
-_ADDED = dict(task=None, window=None, clip=None, held_out=None, robot="solo12", estimator="perfect", gradient=None)
+_ADDED = dict(task=None, window=None, clip=None, held_out=None, robot="solo12", estimator="perfect", gradient=None,
+              resample=None)
 """Settings recorded after the first tuning folders, each with the value runs had before it existed: left
 out of the record at that value, so those folders stay resumable (:class:`sims.runner.Folder`'s
 ``optional``)."""
@@ -203,9 +207,10 @@ def _load_checkpoint(path, phi, opt_state):
 
 
 def _objectives(args, params, leaves):
-    """``(objective, held_out, estimator)`` of the run: the training objective, the held-out one (None
-    without a task or with ``--held-out 0``) and the gradient estimator (None: the exact gradient). With a
-    task, the unset ``--robots``, ``--duration``, ``--seed`` and ``--held-out`` get the task's values here."""
+    """``(objective, held_out, estimator, objective_at)`` of the run: the training objective, the held-out
+    one (None without a task or with ``--held-out 0``), the gradient estimator (None: the exact gradient)
+    and, with ``--resample``, the training objective of each evaluation (else None). With a task, the unset
+    ``--robots``, ``--duration``, ``--seed`` and ``--held-out`` get the task's values here."""
     from sims import tuning, tuning_tasks
 
     estimator = None
@@ -219,7 +224,7 @@ def _objectives(args, params, leaves):
         )
         if args.window is not None or args.clip is not None:
             estimator = tuning.Estimator(clip=args.clip or float("inf"), window=args.window or 0)
-        return objective, None, estimator
+        return objective, None, estimator, None
     task = tuning_tasks.get_task(args.task)
     if args.duration is not None:
         task = task.with_duration(args.duration)
@@ -236,14 +241,20 @@ def _objectives(args, params, leaves):
     estimator = tuning.Estimator(clip=task.clip if args.clip is None else args.clip, window=window,
                                  kind=args.gradient or "first").check()
     smoothing = dict(args.smoothing) if args.smoothing else None
-    objective = tuning_tasks.objective(task, params, leaves, seed=args.seed, n_robots=args.robots,
-                                       smoothing=smoothing, estimator=args.estimator,
-                                       paired=estimator.kind != "first")
+    setup = tuning.make_setup(params)
+
+    def objective_at(i):
+        """The training batch of evaluation ``i``: the training seed's robots ``i n ... (i + 1) n - 1``."""
+        return tuning_tasks.objective(task, params, leaves, seed=args.seed, n_robots=args.robots,
+                                      first=i * args.robots, setup=setup, smoothing=smoothing,
+                                      estimator=args.estimator, paired=estimator.kind != "first")
+
+    objective = objective_at(0)
     held_out = None
     if args.held_out:
         held_out = tuning_tasks.objective(task, params, leaves, seed=task.held_out_seed, n_robots=args.held_out,
-                                          setup=objective.setup, smoothing={}, estimator=args.estimator)
-    return objective, held_out, estimator
+                                          setup=setup, smoothing={}, estimator=args.estimator)
+    return objective, held_out, estimator, objective_at if args.resample else None
 
 
 def run(args) -> dict:
@@ -277,7 +288,7 @@ def run(args) -> dict:
     phi0 = _start_point(args, params, leaves)
     if args.sweep is not None and (len(leaves.paths) != 1 or np.ndim(phi0[leaves.paths[0]]) != 0):
         raise ValueError("--sweep needs exactly one scalar tuned leaf (--leaves)")
-    objective, held_out, estimator = _objectives(args, params, leaves)
+    objective, held_out, estimator, objective_at = _objectives(args, params, leaves)
     optimizer = optax.adam(args.lr) if args.optimizer == "adam" else optax.sgd(args.lr)
     phi0 = tuning.fresh_point(phi0)
     opt_state = optimizer.init(phi0)
@@ -314,6 +325,9 @@ def run(args) -> dict:
                 window=estimator.window, truncate=estimator.truncate,
                 what=f"the tuning gradient ({size}, windows of {estimator.window} MPC steps)")
             gradient = functools.partial(_estimate, objective, estimator, executable)
+        if objective_at is not None:
+            gradient = tuning.Resampled(lambda obj, phi: _estimate(obj, estimator, executable, phi), objective_at,
+                                        start=start)
 
         def save(entry, phi, state):
             if folder is not None:
@@ -367,6 +381,7 @@ def run(args) -> dict:
         device=jax.devices()[0].platform, devices=int(objective.mesh.devices.size), resumed_at=start,
         estimator=None if estimator is None else dict(window=estimator.window, clip=float(estimator.clip),
                                                        kind=estimator.kind),
+        resample=objective_at is not None,
         initial=dict(loss=rows[0]["loss"], values=values(rows[0])),
         final=dict(loss=rows[-1]["loss"], values=values(rows[-1])),
         best=dict(loss=best["loss"], values=values(best), step=int(best["step"])),
@@ -395,7 +410,8 @@ def run(args) -> dict:
         ("task", args.task or "(none: constant commands)"),
         ("leaves", ", ".join(("log:" if lg else "") + p for p, lg in zip(leaves.paths, leaves.log))),
         ("robots x duration", f"{size}, {figures['device']}, split over {figures['devices']} device(s)"),
-        ("gradient", "exact (reverse mode)" if estimator is None else _describe(estimator)),
+        ("gradient", ("exact (reverse mode)" if estimator is None else _describe(estimator))
+         + ("; a fresh training batch at every evaluation" if objective_at is not None else "")),
         ("compile time [s]", f"{compile_s:.1f}"),
         ("wall time [s]", f"{wall_s:.1f} for {len(history)} gradient evaluations"
                           + (f" (resumed at step {start})" if start else "")),
