@@ -142,3 +142,4 @@ def test_an_interrupt_dropped_by_a_finaliser_is_still_seen(monkeypatch):
             interrupt.check("rows")
     assert reached == []
     assert signal.getsignal(signal.SIGINT) is previous and sys.unraisablehook == reached.append
+    interrupt.check("rows")  # the record ended with the block: a job run outside one is not stopped by it

@@ -27,7 +27,8 @@ def _on_sigint(signum, frame):
 @contextlib.contextmanager
 def handling():
     """Install the SIGINT handler for the block, and an unraisable-exception hook that is silent about the
-    KeyboardInterrupts Python drops (outside the main thread, where Python allows no handler, do nothing)."""
+    KeyboardInterrupts Python drops (outside the main thread, where Python allows no handler, do nothing);
+    a SIGINT recorded in the block is forgotten when it ends."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
@@ -43,6 +44,9 @@ def handling():
     try:
         yield
     finally:
+        # The record belongs to this block: a later block, or a job run without one (a test calling
+        # run(args) directly), must not see it.
+        _requested.clear()
         signal.signal(signal.SIGINT, previous)
         sys.unraisablehook = previous_hook
 
