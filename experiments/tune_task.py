@@ -26,8 +26,9 @@ into batches of that size) and every part tunes the same three leaves, the
 optimiser masked to k in the 1-D parts: a compiled program for each estimator
 (the per-window gradients, truncated and exact, unless --estimators leaves one
 out; the scores alone for the zeroth-order kind) and one for the objective at
---points-per-call points. Figures go to --out/results.json after every item, and the parts may run in separate calls into one --out
-(tune1d reads the sweep's); a run into an --out whose last run had the same
+--points-per-call points. Figures go to --out/results.json after every item,
+and the parts may run in separate calls into one --out (tune1d reads the
+sweep's); a run into an --out whose last run had the same
 settings (RESUME_SETTINGS) keeps the sweep's calls and tune1d's starts
 already logged and runs the rest. The CPU-sized 1-D run (2 robots x 1 s, 4
 held-out robots, float64; about 35 minutes on a shared 2-core CPU):
@@ -149,7 +150,7 @@ class Study:
         self.sigma_1d = {K: args.sigma_k}
         self.setup = tuning.make_setup(self.params)
         self.kind = args.tune_estimator
-        self.train = self.objective(self.task.train_seed, 0, self.sigma_1d, paired=self.kind != "first")
+        self.train = self.training_batch(0)
         # The evolution strategy draws its own perturbations: it trains on as many scenarios as robots.
         self.train_unpaired = self.objective(self.task.train_seed, 0, {}) if self.kind != "first" else self.train
         if args.held_out % args.robots:
@@ -166,6 +167,10 @@ class Study:
 
         return tuning_tasks.objective(self.task, self.params, self.leaves, seed=int(seed), n_robots=self.args.robots,
                                       first=first, setup=self.setup, smoothing=dict(smoothing), paired=paired)
+
+    def training_batch(self, i):
+        """The training objective on batch ``i`` of the training seed (robots ``i --robots`` on)."""
+        return self.objective(self.task.train_seed, i * self.args.robots, self.sigma_1d, paired=self.kind != "first")
 
     def smoothed(self, objective, sigma):
         return objective.replace(smoothing={p: jnp.asarray(sigma.get(p, 0.0), self.dtype) for p in self.leaves.paths})
@@ -197,8 +202,7 @@ class Study:
 
         if not self.args.resample:
             return self.value_and_grad(self.train)
-        return tuning.Resampled(self.estimate(), lambda i: self.objective(
-            self.task.train_seed, i * self.args.robots, self.sigma_1d, paired=self.kind != "first"))
+        return tuning.Resampled(self.estimate(), self.training_batch)
 
     def window_gradients(self, objective, phi, truncate=True):
         """``((scores, aux), grads)``: :func:`sims.tuning.window_gradients` at ``phi``, per robot and window."""
@@ -407,6 +411,8 @@ def tune1d_part(study, sweep, log, done=()):
                    sweep_robot_seconds=sweep["robot_seconds"], seconds=time.perf_counter() - t0)
         rows.append(row)
         log(row)
+    if all("final_held_out" in r for r in rows):
+        return rows
     # Both ends of every start in as few calls as the forward program's points allow.
     t0 = time.perf_counter()
     held, _, fallen = study.held_out([study.point(r[end]) for r in rows for end in ("final_k", "best_train_k")])

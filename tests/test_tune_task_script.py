@@ -100,6 +100,9 @@ def test_an_interrupted_tune1d_runs_only_the_starts_it_had_not_logged():
     for a, b in zip(resumed, whole):
         assert a["final_held_out"] == pytest.approx(b["final_held_out"]) and a["k"] == pytest.approx(b["k"])
     assert resumed[0]["over_sweep_best"] == pytest.approx(resumed[0]["final_held_out"] / sweep["best_held_out"])
+    study = Stand_in(SWEEP)
+    assert script.tune1d_part(study, sweep, _logger([]), done=resumed) == resumed
+    assert study.calls == [], "a finished run's ends are not scored again"
 
 
 def test_only_a_run_of_the_same_settings_is_resumed():
