@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Build .whl/, what experiments/gpu_session.sh needs carried to the device (Python 3.12, x86-64,
-# no network there): the MuJoCo wheels, optax and tqdm (the tuning and sweep parts import them), the
-# Solo12 and Go2 data, and the CPU peers Pinocchio and OSQP.
+# no network there): the MuJoCo wheels, optax and tqdm (the tuning and sweep parts import them), evosax
+# and dotmap (the many-leaf part's evolution strategy; the device's image has flax and matplotlib, its
+# other needs), the Solo12 and Go2 data, and the CPU peers Pinocchio and OSQP.
 # Run from the repository root after `make setup` (the robot data is copied from .venv):
 #     bash experiments/make_device_wheels.sh
 # The result is about 52 MB; .whl/ is git-ignored.
@@ -12,7 +13,7 @@ PLAT="--only-binary=:all: --python-version 3.12 --implementation cp --platform m
 rm -rf .whl && mkdir -p .whl
 python3 -m pip download -q --no-deps $PLAT -d .whl mujoco==4.0.1 mujoco-core==4.0.1 mujoco-studio==4.0.1 \
     mujoco-studio-wasm==4.0.1 mujoco-mjx==3.17.0 trimesh==5.2.5 glfw==2.11.1 PyOpenGL==3.1.10 websockets==17.4 \
-    optax==0.2.9 absl-py==2.5.1 tqdm==4.70.1
+    optax==0.2.9 absl-py==2.5.1 tqdm==4.70.1 evosax==0.3.2 dotmap==1.3.30
 data=$(.venv/bin/python -c "import jaxmpc.assets as a; print(a.example_robot_data_dir())")
 mkdir -p .whl/erd/robots/go2_description && cp -r "$data/robots/solo_description" .whl/erd/robots/
 # Go2's COLLADA visuals (5 MB) are left behind: MuJoCo reads only its STL collision meshes.
