@@ -67,9 +67,9 @@ SWEEP_FROM="$W/tune_task/results.json"
 # TASK_MIXED_FROM (an earlier call's tune_task_mixed folder, committed) resumes that part's starts instead.
 if [ -n "${TASK_MIXED_FROM:-}" ] && [ -f "$TASK_MIXED_FROM/results.json" ]; then cp "$TASK_MIXED_FROM/results.json" "$W/tune_task_mixed/"; fi
 part tune_task_mixed "${T_TASK_MIXED:-400}" python3 experiments/tune_task.py --parts tune1d --tune-estimator mixed --robots ${TASK_ROBOTS:-256} --held-out ${TASK_HELD_OUT:-1024} --points-per-call ${TASK_POINTS:-8} --clip ${TASK_CLIP:-inf} ${TASK_ARGS:-} --dtype float32 --out "$W/tune_task_mixed"
-# Many leaves at the same sizes: 24 gradient evaluations, and CMA-ES in 8-member generations given as many
-# robot-seconds (3 generations).
-part tune_task_many "${T_TASK_MANY:-500}" python3 experiments/tune_task.py --parts many --robots ${TASK_ROBOTS:-256} --held-out ${TASK_HELD_OUT:-1024} --points-per-call ${TASK_POINTS:-8} --clip ${TASK_CLIP:-inf} --many-steps ${MANY_STEPS:-23} --es-population ${ES_POPULATION:-8} ${MANY_ARGS:-} --dtype float32 --out "$W/tune_task_many"
+# Many leaves at the same sizes: 24 gradient evaluations of 256 robots, and CMA-ES given as many
+# robot-seconds in generations of 16 members scored on 64 robots each (6 generations).
+part tune_task_many "${T_TASK_MANY:-500}" python3 experiments/tune_task.py --parts many --robots ${TASK_ROBOTS:-256} --held-out ${TASK_HELD_OUT:-1024} --points-per-call ${TASK_POINTS:-8} --clip ${TASK_CLIP:-inf} --many-steps ${MANY_STEPS:-23} --es-population ${ES_POPULATION:-16} --es-robots ${ES_ROBOTS:-64} ${MANY_ARGS:-} --dtype float32 --out "$W/tune_task_many"
 part sweep "${T_SWEEP:-270}" python3 experiments/sweep_k.py --chunk ${SWEEP_CHUNK:-4096} --out "$W/sweep_k" --json "$W/sweep_k.json" --no-progress
 part robustness "${T_ROBUST:-270}" python3 experiments/robustness.py --seeds ${ROBUST_SEEDS:-128} --chunk ${ROBUST_CHUNK:-4096} --out "$W/robustness" --json "$W/robustness.json" --no-progress
 tar czf "$OUT/results.tgz" -C "$W" .

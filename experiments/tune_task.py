@@ -107,6 +107,9 @@ def build_parser():
                    "leaves in 'many' (default 0.02,0.1)")
     p.add_argument("--es", choices=("cma_es", "open_es"), default="cma_es", help="evosax strategy (default cma_es)")
     p.add_argument("--es-population", type=int, default=4, help="members per generation (default 4)")
+    p.add_argument("--es-robots", type=argtypes.even(2), default=None,
+                   help="training robots each member is scored on, even (default --robots): fewer buy more "
+                        "generations for the same robot-seconds")
     p.add_argument("--es-sigma", type=float, default=1.0, help="initial sigma in scaled coordinates (default 1)")
     p.add_argument("--es-scales", type=argtypes.values, default=[0.05, 0.5, 0.3],
                    help="scales of k, the log weights and the log apex height (default 0.05,0.5,0.3)")
@@ -151,8 +154,10 @@ class Study:
         self.setup = tuning.make_setup(self.params)
         self.kind = args.tune_estimator
         self.train = self.training_batch(0)
-        # The evolution strategy draws its own perturbations: it trains on as many scenarios as robots.
-        self.train_unpaired = self.objective(self.task.train_seed, 0, {}) if self.kind != "first" else self.train
+        # The evolution strategy draws its own perturbations: it trains on one scenario per robot, --es-robots of them.
+        es_robots = args.robots if args.es_robots is None else args.es_robots
+        self.train_es = (self.train if self.kind == "first" and es_robots == args.robots
+                         else self.objective(self.task.train_seed, 0, {}, n_robots=es_robots))
         if args.held_out % args.robots:
             raise SystemExit("--held-out must be a multiple of --robots")
         self.held = [self.objective(self.task.held_out_seed, i * args.robots, {})
@@ -162,10 +167,11 @@ class Study:
         self.scores = jax.jit(tuning.robot_loss, static_argnames=("window", "truncate"))
         self.forward = jax.jit(tuning.sweep)
 
-    def objective(self, seed, first, smoothing, paired=False):
+    def objective(self, seed, first, smoothing, paired=False, n_robots=None):
         from sims import tuning_tasks
 
-        return tuning_tasks.objective(self.task, self.params, self.leaves, seed=int(seed), n_robots=self.args.robots,
+        n_robots = self.args.robots if n_robots is None else n_robots
+        return tuning_tasks.objective(self.task, self.params, self.leaves, seed=int(seed), n_robots=n_robots,
                                       first=first, setup=self.setup, smoothing=dict(smoothing), paired=paired)
 
     def training_batch(self, i):
@@ -439,17 +445,19 @@ def many_part(study, log):
     grad_rs = len(history) * study.robot_seconds
     log(dict(method="gradient", loss=[e["loss"] for e in history], robot_seconds=grad_rs, seconds=grad_s,
              final=history[-1]["values"]))
-    per_generation = args.es_population * study.robot_seconds
+    per_generation = args.es_population * study.train_es.robot_seconds
     generations = max(int(args.es_budget * grad_rs // per_generation), 1)
     scales = {K: args.es_scales[0], W: args.es_scales[1], APEX: args.es_scales[2]}
     t0 = time.perf_counter()
-    phi_es, es_history = evolution.evolve(study.forward, study.smoothed(study.train_unpaired, {p: 0.0 for p in sigma}),
+    # As many robots a call as the other programs' --points-per-call x --robots, at most one generation.
+    chunk = min(max(args.points_per_call * args.robots // study.train_es.n_robots, 1), args.es_population)
+    phi_es, es_history = evolution.evolve(study.forward, study.smoothed(study.train_es, {p: 0.0 for p in sigma}),
                                           study.start, args.es, population=args.es_population,
-                                          generations=generations, sigma=args.es_sigma, scales=scales, chunk=2,
+                                          generations=generations, sigma=args.es_sigma, scales=scales, chunk=chunk,
                                           progress=False)
     es_s = time.perf_counter() - t0
     best_member = min(es_history, key=lambda e: e["best_loss"])
-    log(dict(method=args.es, generations=generations, population=args.es_population,
+    log(dict(method=args.es, generations=generations, population=args.es_population, robots=study.train_es.n_robots,
              best_loss=[e["best_loss"] for e in es_history], mean_loss=[e["mean_loss"] for e in es_history],
              robot_seconds=es_history[-1]["robot_seconds"], seconds=es_s))
     names = ("defaults", "later_weights", "gradient", f"{args.es}_mean", f"{args.es}_best_member")
@@ -460,6 +468,7 @@ def many_part(study, log):
     row = dict(candidates=candidates, gradient=dict(loss=[e["loss"] for e in history], robot_seconds=grad_rs,
                                                    seconds=grad_s, evaluations=len(history)),
                es=dict(strategy=args.es, population=args.es_population, generations=generations,
+                       robots=study.train_es.n_robots,
                        best_loss=[e["best_loss"] for e in es_history], mean_loss=[e["mean_loss"] for e in es_history],
                        robot_seconds=es_history[-1]["robot_seconds"], seconds=es_s),
                held_out_robot_seconds=float(len(study.held) * study.robot_seconds))

@@ -331,9 +331,14 @@ class Objective:
     estimator: str = static_field("perfect")
 
     @property
+    def n_robots(self) -> int:
+        """Robots in the batch."""
+        return self.batch.base_velocity.shape[0]
+
+    @property
     def robot_seconds(self) -> float:
         """Simulated robot-seconds of one evaluation (value or gradient): robots x rollout duration [s]."""
-        return self.batch.base_velocity.shape[0] * self.n_mpc_steps * self.params.timing.dt_mpc
+        return self.n_robots * self.n_mpc_steps * self.params.timing.dt_mpc
 
 
 def make_setup(params: Params, friction: float = 1.0, ls_iterations: int = 8) -> closed_loop.Setup:

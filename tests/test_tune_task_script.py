@@ -113,3 +113,58 @@ def test_only_a_run_of_the_same_settings_is_resumed():
     assert script.resumed_log(dict(log=previous["log"]), args) == {}
     other = script.build_parser().parse_args(["--out", "y", "--robots", "4", "--points-per-call", "8"])
     assert script.resumed_log(previous, other) == previous["log"]
+
+
+class Stand_in_many(Stand_in):
+    """The many-leaf part's view of ``Study``: a quadratic in every leaf, training batches of given sizes."""
+
+    class Batch:
+        def __init__(self, n_robots):
+            self.n_robots, self.robot_seconds = n_robots, float(n_robots)
+
+    def __init__(self, argv):
+        super().__init__(argv)
+        self.train, self.train_es = self.Batch(self.args.robots), self.Batch(self.args.es_robots or self.args.robots)
+        self.robot_seconds = self.train.robot_seconds
+        self.later = self.start
+
+    @staticmethod
+    def _value(phi):
+        return 0.1 + sum(np.sum((np.asarray(x, float) - 0.1) ** 2) for x in phi.values())
+
+    def smoothed(self, objective, sigma):
+        return objective
+
+    def value_and_grad(self, objective):
+        def value_and_grad(phi):
+            grad = {p: 2 * (np.asarray(x) - 0.1) for p, x in phi.items()}
+            return (self._value(phi), dict(fallen=np.zeros(2, int))), grad
+
+        return value_and_grad
+
+    def values(self, objectives, points):
+        self.calls.append("held_out")
+        j = np.array([self._value(p) for p in points])
+        return j, j[:, None], np.zeros(len(points), int)
+
+    def forward(self, objective, phis):
+        n = len(phis[K])
+        self.calls.append((objective.n_robots, n))
+        j = np.array([self._value({p: x[i] for p, x in phis.items()}) for i in range(n)])
+        return j, dict(fallen=np.zeros((n, objective.n_robots), int))
+
+
+def test_the_evolution_strategy_gets_the_gradients_robot_seconds_on_its_own_batch_size():
+    study = Stand_in_many(["--robots", "8", "--es-robots", "2", "--es-population", "4", "--many-steps", "3",
+                           "--points-per-call", "2"])
+    rows = []
+    row = script.many_part(study, _logger(rows))
+    # 4 gradient evaluations of 8 robots = 32 robot-seconds = 4 generations of 4 members x 2 robots, each
+    # generation in one call (2 points x 8 robots a call hold all 4 members of 2 robots).
+    assert row["gradient"]["robot_seconds"] == 32 and row["gradient"]["evaluations"] == 4
+    assert row["es"]["generations"] == 4 and row["es"]["robots"] == 2 and row["es"]["robot_seconds"] == 32
+    assert study.calls == [(2, 4)] * 4 + ["held_out"]
+    assert set(row["candidates"]) == {"defaults", "later_weights", "gradient", "cma_es_mean", "cma_es_best_member"}
+    held = {name: c["held_out"] for name, c in row["candidates"].items()}
+    assert held["gradient"] < held["defaults"] and held["cma_es_best_member"] <= held["defaults"] + 1e-9
+    assert [r.get("method") for r in rows] == ["gradient", "cma_es", None]

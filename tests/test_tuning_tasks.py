@@ -260,7 +260,8 @@ def test_weights_and_windows_are_checked(task, setup, params):
     with pytest.raises(ValueError, match="non-negative"):
         tuning.make_weights(tilt_weight=-1.0)
     objective = tuning_tasks.objective(task, params, tuning.parse_leaves(K, params), seed=0, n_robots=2, setup=setup)
-    assert objective.n_mpc_steps == 25 and objective.robot_seconds == pytest.approx(2 * DURATION)
+    assert objective.n_robots == 2 and objective.n_mpc_steps == 25
+    assert objective.robot_seconds == pytest.approx(2 * DURATION)
     phi = {K: jnp.asarray(0.03)}
     for window in (-1, 7):
         with pytest.raises(ValueError, match="must divide the rollout's 25 MPC steps"):
