@@ -56,7 +56,7 @@ part tune "${T_TUNE:-110}" python3 experiments/tune_k.py --parts cost --robots $
 # tune_task resumes from TASK_FROM (a folder of an earlier call's results.json, committed) when set: the
 # sweep's calls and tune1d's starts logged there with the same settings are not run again.
 if [ -n "${TASK_FROM:-}" ] && [ -f "$TASK_FROM/results.json" ]; then mkdir -p "$W/tune_task" && cp "$TASK_FROM/results.json" "$W/tune_task/"; fi
-part tune_task "${T_TASK:-500}" python3 experiments/tune_task.py --parts sweep,tune1d --estimators truncated --robots ${TASK_ROBOTS:-256} --held-out ${TASK_HELD_OUT:-1024} --points-per-call ${TASK_POINTS:-8} --clip ${TASK_CLIP:-inf} ${TASK_ARGS:-} --dtype float32 --out "$W/tune_task"
+part tune_task "${T_TASK:-500}" python3 experiments/tune_task.py --parts sweep,tune1d --estimators truncated --robots ${TASK_ROBOTS:-256} --held-out ${TASK_HELD_OUT:-1024} --points-per-call ${TASK_POINTS:-8} ${TASK_CLIP:+--clip $TASK_CLIP} ${TASK_ARGS:-} --dtype float32 --out "$W/tune_task"
 # The mixed estimator's 1-D runs against the same sweep (copied: tune1d reads the sweep's budget and best):
 # this call's tune_task part, else TASK_SWEEP (default experiments/results/tune_task_gpu/results.json, an
 # earlier call's, committed), so that the two parts can take a call each.
@@ -66,10 +66,10 @@ SWEEP_FROM="$W/tune_task/results.json"
 [ -f "$SWEEP_FROM" ] && python3 -c "import json, sys; r = json.load(open(sys.argv[1])); json.dump(dict(sweep=r['sweep']), open(sys.argv[2], 'w'))" "$SWEEP_FROM" "$W/tune_task_mixed/results.json"
 # TASK_MIXED_FROM (an earlier call's tune_task_mixed folder, committed) resumes that part's starts instead.
 if [ -n "${TASK_MIXED_FROM:-}" ] && [ -f "$TASK_MIXED_FROM/results.json" ]; then cp "$TASK_MIXED_FROM/results.json" "$W/tune_task_mixed/"; fi
-part tune_task_mixed "${T_TASK_MIXED:-400}" python3 experiments/tune_task.py --parts tune1d --tune-estimator mixed --robots ${TASK_ROBOTS:-256} --held-out ${TASK_HELD_OUT:-1024} --points-per-call ${TASK_POINTS:-8} --clip ${TASK_CLIP:-inf} ${TASK_ARGS:-} --dtype float32 --out "$W/tune_task_mixed"
+part tune_task_mixed "${T_TASK_MIXED:-400}" python3 experiments/tune_task.py --parts tune1d --tune-estimator mixed --robots ${TASK_ROBOTS:-256} --held-out ${TASK_HELD_OUT:-1024} --points-per-call ${TASK_POINTS:-8} ${TASK_CLIP:+--clip $TASK_CLIP} ${TASK_ARGS:-} --dtype float32 --out "$W/tune_task_mixed"
 # Many leaves at the same sizes: 24 gradient evaluations of 256 robots, and CMA-ES given as many
 # robot-seconds in generations of 16 members scored on 64 robots each (6 generations).
-part tune_task_many "${T_TASK_MANY:-500}" python3 experiments/tune_task.py --parts many --robots ${TASK_ROBOTS:-256} --held-out ${TASK_HELD_OUT:-1024} --points-per-call ${TASK_POINTS:-8} --clip ${TASK_CLIP:-inf} --many-steps ${MANY_STEPS:-23} --es-population ${ES_POPULATION:-16} --es-robots ${ES_ROBOTS:-64} ${MANY_ARGS:-} --dtype float32 --out "$W/tune_task_many"
+part tune_task_many "${T_TASK_MANY:-500}" python3 experiments/tune_task.py --parts many --robots ${TASK_ROBOTS:-256} --held-out ${TASK_HELD_OUT:-1024} --points-per-call ${TASK_POINTS:-8} ${TASK_CLIP:+--clip $TASK_CLIP} --many-steps ${MANY_STEPS:-23} --es-population ${ES_POPULATION:-16} --es-robots ${ES_ROBOTS:-64} ${MANY_ARGS:-} --dtype float32 --out "$W/tune_task_many"
 part sweep "${T_SWEEP:-270}" python3 experiments/sweep_k.py --chunk ${SWEEP_CHUNK:-4096} --out "$W/sweep_k" --json "$W/sweep_k.json" --no-progress
 part robustness "${T_ROBUST:-270}" python3 experiments/robustness.py --seeds ${ROBUST_SEEDS:-128} --chunk ${ROBUST_CHUNK:-4096} --out "$W/robustness" --json "$W/robustness.json" --no-progress
 tar czf "$OUT/results.tgz" -C "$W" .

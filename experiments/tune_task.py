@@ -74,13 +74,13 @@ def build_parser():
     p.add_argument("--held-out", type=int, default=8, help="held-out robots, a multiple of --robots (default 8)")
     p.add_argument("--dtype", choices=("float32", "float64"), default="float64", help="dtype (default float64)")
     p.add_argument("--window", type=int, default=None, help="estimator window [MPC steps] (default: the task's)")
-    p.add_argument("--clip", type=float, default=float("inf"), help="estimator clip norm (default inf)")
+    p.add_argument("--clip", type=float, default=None, help="estimator clip norm, inf for none (default: the task's)")
     p.add_argument("--tune-estimator", choices=tuple(catalog.GRADIENT_ESTIMATORS), default="first",
                    help="the gradient estimator of tune1d and many (sims.tuning.Estimator's kind; zeroth and mixed "
                         "train on antithetic pairs of one scenario each; default first)")
-    p.add_argument("--resample", action="store_true",
+    p.add_argument("--resample", action=argparse.BooleanOptionalAction, default=None,
                    help="tune1d draws a fresh training batch (the training seed's next robots) at every evaluation "
-                        "instead of reusing one (stochastic gradient descent over scenarios)")
+                        "(stochastic gradient descent over scenarios); --no-resample reuses one (default: the task's)")
     p.add_argument("--sigma-k", type=float, default=0.01, help="smoothing sigma of k [s] (default 0.01)")
     p.add_argument("--sigma-log", type=float, default=0.1, help="smoothing sigma of the log leaves in 'many' "
                    "(default 0.1)")
@@ -556,7 +556,12 @@ def resumed_log(previous, args):
 
 
 def main(argv=None):
+    from sims import tuning_tasks
+
     args = build_parser().parse_args(argv)
+    task = tuning_tasks.get_task(args.task)
+    args.clip = task.clip if args.clip is None else args.clip
+    args.resample = task.resample if args.resample is None else args.resample
     if args.dtype == "float64":
         jax.config.update("jax_enable_x64", True)
     if args.cache_dir:

@@ -73,7 +73,15 @@ class Task:
       held_out_seed, held_out_robots: the held-out batch.
       smoothing: default randomised smoothing, ``((path, sigma), ...)``.
       window, clip: default gradient estimator (:class:`sims.tuning.Estimator`):
-        truncation window [MPC steps] and clipping norm.
+        truncation window [MPC steps] and clipping norm of one robot's
+        gradient in one window (1: the ninth session's exact per-robot dJ/dk
+        over 1 s lay within 0.42, while single windows through a fall or a
+        contact jump reach 1e2-1e5 and, unclipped, freeze or fling adam;
+        experiments/RESULTS.md, eleventh and twelfth sessions).
+      resample: tune on a fresh training batch at every evaluation (the
+        training seed's next robots; stochastic gradient descent on the
+        expected objective) rather than on one fixed batch, whose own optimum
+        a small batch fits instead of the held-out one's.
     """
 
     name: str
@@ -101,7 +109,8 @@ class Task:
     held_out_robots: int = 16
     smoothing: tuple = (("footsteps.k_feedback", 0.01),)
     window: int = 25
-    clip: float = float("inf")
+    clip: float = 1.0
+    resample: bool = True
 
     def check(self):
         """Raise ``ValueError`` for a task no batch can be drawn from."""

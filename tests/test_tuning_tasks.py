@@ -349,9 +349,25 @@ def test_resample_draws_the_next_robots_of_the_training_seed_at_each_evaluation(
         np.testing.assert_array_equal(a, b)
     assert any(not np.array_equal(a, c) for a, c in zip(jax.tree_util.tree_leaves(objective.batch),
                                                         jax.tree_util.tree_leaves(other.batch)))
-    args = _args(["--task", TASK, "--robots", "2"])
+    args = _args(["--task", TASK, "--robots", "2", "--no-resample"])
     tune_cli.check(args)
     assert tune_cli._objectives(args, params, leaves)[3] is None
+
+
+def test_a_task_fills_the_estimator_and_batch_options_left_out(params):
+    task = tuning_tasks.get_task(TASK)
+    assert task.clip == 1.0 and task.resample
+    leaves = tuning.parse_leaves(K, params)
+    args = _args(["--task", TASK, "--duration", str(DURATION), "--robots", "2", "--held-out", "0"])
+    tune_cli.check(args)
+    _, _, estimator, objective_at = tune_cli._objectives(args, params, leaves)
+    assert (args.clip, args.resample, float(estimator.clip)) == (task.clip, True, task.clip)
+    assert objective_at is not None
+    args = _args(["--task", TASK, "--duration", str(DURATION), "--robots", "2", "--held-out", "0", "--clip", "3",
+                  "--no-resample"])
+    tune_cli.check(args)
+    _, _, estimator, objective_at = tune_cli._objectives(args, params, leaves)
+    assert (args.clip, args.resample, float(estimator.clip), objective_at) == (3.0, False, 3.0, None)
 
 
 def test_without_a_task_the_options_keep_their_defaults():
@@ -455,8 +471,9 @@ def test_the_zeroth_order_and_mixed_estimates_through_the_closed_loop(task, para
 
 
 def test_jaxmpc_tune_task_tunes_on_the_training_batch_and_reports_the_held_out_one(tmp_path):
-    """The pathwise estimator, then ``--gradient mixed --resample`` on the same programs (a compilation
-    cache of the test's own keeps the second run from compiling them again)."""
+    """The pathwise estimator at the task's clip, resampling its training batch, then ``--gradient mixed
+    --no-resample --clip 5`` on the same programs (a compilation cache of the test's own keeps the second
+    run from compiling them again)."""
     from test_commands import jaxmpc
 
     env = dict(os.environ, JAXMPC_CACHE_DIR=str(tmp_path / "cache"), PYTHONUNBUFFERED="1")
@@ -469,7 +486,8 @@ def test_jaxmpc_tune_task_tunes_on_the_training_batch_and_reports_the_held_out_o
     assert "Traceback" not in proc.stderr
     figures = json.loads((out / "tune.json").read_text())
     assert figures["task"] == TASK and figures["dtype"] == "float32"
-    assert figures["estimator"] == dict(window=WINDOW, clip=float("inf"), kind="first")
+    assert figures["estimator"] == dict(window=WINDOW, clip=1.0, kind="first") and figures["resample"]
+    assert "a fresh training batch at every evaluation" in proc.stdout, proc.stdout
     grads = [e["grad"][K] for e in figures["history"]]
     assert len(grads) == 2 and np.all(np.isfinite(grads))
     assert [e["nonfinite_windows"] for e in figures["history"]] == [0, 0]
@@ -491,10 +509,10 @@ def test_jaxmpc_tune_task_tunes_on_the_training_batch_and_reports_the_held_out_o
     proc = jaxmpc(other, env, tmp_path, check=False)
     assert proc.returncode == 2 and "window" in proc.stderr and "differ" in proc.stderr, proc.stderr
     mixed = tmp_path / "mixed"
-    proc = jaxmpc([*argv[:-1], str(mixed), "--gradient", "mixed", "--resample"], env, tmp_path)
+    proc = jaxmpc([*argv[:-1], str(mixed), "--gradient", "mixed", "--no-resample", "--clip", "5"], env, tmp_path)
     figures = json.loads((mixed / "tune.json").read_text())
-    assert figures["estimator"] == dict(window=WINDOW, clip=float("inf"), kind="mixed") and figures["resample"]
-    assert "a fresh training batch at every evaluation" in proc.stdout, proc.stdout
+    assert figures["estimator"] == dict(window=WINDOW, clip=5.0, kind="mixed") and not figures["resample"]
+    assert "a fresh training batch" not in proc.stdout, proc.stdout
     grads = [e["grad"][K] for e in figures["history"]]
     assert len(grads) == 2 and np.all(np.isfinite(grads)) and any(g != 0 for g in grads), grads
     assert "estimator: mixed, pathwise" in proc.stdout, proc.stdout

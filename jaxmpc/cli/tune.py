@@ -15,6 +15,7 @@ The options that describe the robots of the default objective (commands,
 initial velocities, weights, friction, gait, start) do not apply then.
 """
 
+import argparse
 import os
 
 from jaxmpc import argtypes, catalog, tables
@@ -97,9 +98,10 @@ def add_arguments(parser):
                         help="with --task: the gradient estimator, "
                         + "; ".join(f"{k}: {v}" for k, v in sim_catalog.GRADIENT_ESTIMATORS.items())
                         + " (default first)")
-    parser.add_argument("--resample", action="store_true", default=None,
+    parser.add_argument("--resample", action=argparse.BooleanOptionalAction, default=None,
                         help="with --task: a fresh training batch at every evaluation (the training seed's next "
-                        "--robots robots; stochastic gradient descent over scenarios) instead of one fixed batch")
+                        "--robots robots; stochastic gradient descent over scenarios); --no-resample tunes on one "
+                        "fixed batch (default: the task's)")
     parser.add_argument("--held-out", type=argtypes.even(0), default=None, metavar="N",
                         help="with --task: robots of the held-out batch, even, 0 for none (default: the task's)")
     parser.add_argument("--sweep", type=argtypes.at_least(int, 2), default=None, metavar="N",
@@ -210,7 +212,8 @@ def _objectives(args, params, leaves):
     """``(objective, held_out, estimator, objective_at)`` of the run: the training objective, the held-out
     one (None without a task or with ``--held-out 0``), the gradient estimator (None: the exact gradient)
     and, with ``--resample``, the training objective of each evaluation (else None). With a task, the unset
-    ``--robots``, ``--duration``, ``--seed`` and ``--held-out`` get the task's values here."""
+    ``--robots``, ``--duration``, ``--seed``, ``--held-out``, ``--clip`` and ``--resample`` get the task's values
+    here."""
     from sims import tuning, tuning_tasks
 
     estimator = None
@@ -232,13 +235,15 @@ def _objectives(args, params, leaves):
     args.duration = task.duration
     args.seed = task.train_seed if args.seed is None else args.seed
     args.held_out = task.held_out_robots if args.held_out is None else args.held_out
+    args.clip = task.clip if args.clip is None else args.clip
+    args.resample = task.resample if args.resample is None else args.resample
     if args.held_out and args.seed == task.held_out_seed:
         raise ValueError(f"--seed {args.seed} is the held-out batch's seed: choose another training seed")
     window = task.window if args.window is None else args.window
     n_mpc, _ = tuning.mpc_steps(params, task.duration)
     if window and n_mpc % window:
         raise ValueError(f"--window {window} must divide the rollout's {n_mpc} MPC steps (--duration {task.duration:g})")
-    estimator = tuning.Estimator(clip=task.clip if args.clip is None else args.clip, window=window,
+    estimator = tuning.Estimator(clip=args.clip, window=window,
                                  kind=args.gradient or "first").check()
     smoothing = dict(args.smoothing) if args.smoothing else None
     setup = tuning.make_setup(params)
