@@ -18,7 +18,9 @@ depends on the footstep law; the parts, in order:
             or mixed gradient of sims.tuning.Estimator);
   many      k, the 12 MPC state weights (log) and the swing apex height (log) by
             gradient, and an evosax strategy (--es) given the same simulated
-            robot-seconds; both, the defaults and the original's later weights on
+            robot-seconds (its members scored on --es-robots robots each; with
+            --resample both draw a fresh batch at every evaluation or
+            generation); both, the defaults and the original's later weights on
             the held-out set.
 
 Every program works on batches of --robots robots (the held-out set is cut
@@ -154,10 +156,7 @@ class Study:
         self.setup = tuning.make_setup(self.params)
         self.kind = args.tune_estimator
         self.train = self.training_batch(0)
-        # The evolution strategy draws its own perturbations: it trains on one scenario per robot, --es-robots of them.
-        es_robots = args.robots if args.es_robots is None else args.es_robots
-        self.train_es = (self.train if self.kind == "first" and es_robots == args.robots
-                         else self.objective(self.task.train_seed, 0, {}, n_robots=es_robots))
+        self.train_es = self.es_batch(0)
         if args.held_out % args.robots:
             raise SystemExit("--held-out must be a multiple of --robots")
         self.held = [self.objective(self.task.held_out_seed, i * args.robots, {})
@@ -177,6 +176,12 @@ class Study:
     def training_batch(self, i):
         """The training objective on batch ``i`` of the training seed (robots ``i --robots`` on)."""
         return self.objective(self.task.train_seed, i * self.args.robots, self.sigma_1d, paired=self.kind != "first")
+
+    def es_batch(self, g):
+        """The evolution strategy's objective on batch ``g`` of the training seed, ``--es-robots`` robots (the
+        strategy draws its own perturbations: one scenario per robot, no pairs)."""
+        n = self.args.robots if self.args.es_robots is None else self.args.es_robots
+        return self.objective(self.task.train_seed, g * n, {}, n_robots=n)
 
     def smoothed(self, objective, sigma):
         return objective.replace(smoothing={p: jnp.asarray(sigma.get(p, 0.0), self.dtype) for p in self.leaves.paths})
@@ -436,11 +441,19 @@ def many_part(study, log):
 
     args = study.args
     sigma = {K: args.sigma_k, W: args.sigma_log, APEX: args.sigma_log}
-    train = study.smoothed(study.train, sigma)
+    unsmoothed = {p: 0.0 for p in sigma}
+    if args.resample:
+        # Both tuners see a fresh batch at every evaluation / generation.
+        value_and_grad = tuning.Resampled(study.estimate(), lambda i: study.smoothed(study.training_batch(i), sigma))
+
+        def es_objective(g):
+            return study.smoothed(study.es_batch(g), unsmoothed)
+    else:
+        value_and_grad = study.value_and_grad(study.smoothed(study.train, sigma))
+        es_objective = study.smoothed(study.train_es, unsmoothed)
     optimizer = _masked_adam(study, {K: args.many_lr[0], W: args.many_lr[1], APEX: args.many_lr[1]})
     t0 = time.perf_counter()
-    phi_g, history = tuning.tune(study.value_and_grad(train), study.start, study.leaves, optimizer, args.many_steps,
-                                 progress=False)
+    phi_g, history = tuning.tune(value_and_grad, study.start, study.leaves, optimizer, args.many_steps, progress=False)
     grad_s = time.perf_counter() - t0
     grad_rs = len(history) * study.robot_seconds
     log(dict(method="gradient", loss=[e["loss"] for e in history], robot_seconds=grad_rs, seconds=grad_s,
@@ -451,10 +464,9 @@ def many_part(study, log):
     t0 = time.perf_counter()
     # As many robots a call as the other programs' --points-per-call x --robots, at most one generation.
     chunk = min(max(args.points_per_call * args.robots // study.train_es.n_robots, 1), args.es_population)
-    phi_es, es_history = evolution.evolve(study.forward, study.smoothed(study.train_es, {p: 0.0 for p in sigma}),
-                                          study.start, args.es, population=args.es_population,
-                                          generations=generations, sigma=args.es_sigma, scales=scales, chunk=chunk,
-                                          progress=False)
+    phi_es, es_history = evolution.evolve(study.forward, es_objective, study.start, args.es,
+                                          population=args.es_population, generations=generations,
+                                          sigma=args.es_sigma, scales=scales, chunk=chunk, progress=False)
     es_s = time.perf_counter() - t0
     best_member = min(es_history, key=lambda e: e["best_loss"])
     log(dict(method=args.es, generations=generations, population=args.es_population, robots=study.train_es.n_robots,
@@ -465,8 +477,9 @@ def many_part(study, log):
     held, _, fallen = study.held_out(points)
     candidates = {n: dict(held_out=float(v), fallen=int(f), values=_lists(study.leaves.to_params(p)))
                   for n, v, f, p in zip(names, held, fallen, points)}
-    row = dict(candidates=candidates, gradient=dict(loss=[e["loss"] for e in history], robot_seconds=grad_rs,
-                                                   seconds=grad_s, evaluations=len(history)),
+    row = dict(candidates=candidates, resample=args.resample,
+               gradient=dict(loss=[e["loss"] for e in history], robot_seconds=grad_rs, seconds=grad_s,
+                             evaluations=len(history)),
                es=dict(strategy=args.es, population=args.es_population, generations=generations,
                        robots=study.train_es.n_robots,
                        best_loss=[e["best_loss"] for e in es_history], mean_loss=[e["mean_loss"] for e in es_history],

@@ -66,7 +66,7 @@ def make_strategy(name: str, phi0: dict, population: int, sigma: float, lr: floa
     return strategy, strategy.default_params
 
 
-def evolve(sweep_fn, objective: tuning.Objective, phi0: dict, strategy: str = "cma_es", *, population: int = 8,
+def evolve(sweep_fn, objective, phi0: dict, strategy: str = "cma_es", *, population: int = 8,
            generations: int = 10, sigma: float = 0.1, lr: float = 0.05, scales: dict = None, seed: int = 0,
            chunk: int = None, progress: bool = True, callback=None):
     """Minimise ``objective`` with an evosax strategy from ``phi0``.
@@ -78,7 +78,9 @@ def evolve(sweep_fn, objective: tuning.Objective, phi0: dict, strategy: str = "c
     Args:
       sweep_fn: ``sweep_fn(objective, phis) -> (J, aux)`` (:data:`sims.tuning.sweep`, jitted or compiled
         for ``chunk`` points).
-      objective: the objective every member is scored on (the same robots).
+      objective: the objective every member is scored on (the same robots), or ``objective(g)`` giving
+        generation ``g``'s (a fresh batch each generation, as :class:`sims.tuning.Resampled` gives the
+        gradient; all of one structure and shapes, so one compiled program serves every generation).
       phi0: the start, in optimiser coordinates (:class:`sims.tuning.LeafSpec`).
       strategy, population, sigma, lr: see :func:`make_strategy` (sigma in ``z``).
       scales: path -> scale (a number or an array of the leaf's shape); missing: 1.
@@ -122,7 +124,8 @@ def evolve(sweep_fn, objective: tuning.Objective, phi0: dict, strategy: str = "c
         key, k_ask, k_tell = jax.random.split(key, 3)
         z, state = es.ask(k_ask, state, es_params)
         members = [point({p: x[i] for p, x in z.items()}) for i in range(population)]
-        j, aux = tuning.sweep_points(sweep_fn, objective, members, chunk or population)
+        batch = objective(g) if callable(objective) else objective
+        j, aux = tuning.sweep_points(sweep_fn, batch, members, chunk or population)
         # A member whose score is not finite ranks last.
         fitness = np.where(np.isfinite(j), j, np.inf)
         state, _ = es.tell(k_tell, z, jnp.asarray(fitness), state, es_params)
@@ -134,7 +137,7 @@ def evolve(sweep_fn, objective: tuning.Objective, phi0: dict, strategy: str = "c
             best_phi={p: np.asarray(x).tolist() for p, x in members[best].items()},
             mean_loss=float(np.mean(fitness)),
             fallen=int(np.sum(aux["fallen"])),
-            robot_seconds=(g + 1) * population * objective.robot_seconds,
+            robot_seconds=(history[-1]["robot_seconds"] if history else 0.0) + population * batch.robot_seconds,
             seconds=time.perf_counter() - t0,
         )
         history.append(entry)

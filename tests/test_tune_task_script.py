@@ -1,9 +1,12 @@
-"""experiments/tune_task.py: the sweep and the 1-D part resume from the rows an interrupted run logged.
+"""experiments/tune_task.py: the sweep and the 1-D part resume from the rows an interrupted run logged; the
+many-leaf part gives both tuners the same robot-seconds.
 
-The study is a stand-in with a quadratic objective in k (no simulation): what
-is checked is which points and starts run again and that the resumed figures
+The study is a stand-in with a quadratic objective (no simulation): what is
+checked is which points, starts and batches run and that the resumed figures
 equal those of a run that was not interrupted.
 """
+
+import functools
 
 import numpy as np
 import pytest
@@ -119,14 +122,20 @@ class Stand_in_many(Stand_in):
     """The many-leaf part's view of ``Study``: a quadratic in every leaf, training batches of given sizes."""
 
     class Batch:
-        def __init__(self, n_robots):
-            self.n_robots, self.robot_seconds = n_robots, float(n_robots)
+        def __init__(self, n_robots, i=0):
+            self.n_robots, self.robot_seconds, self.i = n_robots, float(n_robots), i
 
     def __init__(self, argv):
         super().__init__(argv)
-        self.train, self.train_es = self.Batch(self.args.robots), self.Batch(self.args.es_robots or self.args.robots)
+        self.train, self.train_es = self.training_batch(0), self.es_batch(0)
         self.robot_seconds = self.train.robot_seconds
         self.later = self.start
+
+    def training_batch(self, i):
+        return self.Batch(self.args.robots, i)
+
+    def es_batch(self, g):
+        return self.Batch(self.args.es_robots or self.args.robots, g)
 
     @staticmethod
     def _value(phi):
@@ -135,12 +144,16 @@ class Stand_in_many(Stand_in):
     def smoothed(self, objective, sigma):
         return objective
 
-    def value_and_grad(self, objective):
-        def value_and_grad(phi):
+    def estimate(self):
+        def value_and_grad(objective, phi):
+            self.calls.append(("gradient", objective.i))
             grad = {p: 2 * (np.asarray(x) - 0.1) for p, x in phi.items()}
             return (self._value(phi), dict(fallen=np.zeros(2, int))), grad
 
         return value_and_grad
+
+    def value_and_grad(self, objective):
+        return functools.partial(self.estimate(), objective)
 
     def values(self, objectives, points):
         self.calls.append("held_out")
@@ -149,21 +162,25 @@ class Stand_in_many(Stand_in):
 
     def forward(self, objective, phis):
         n = len(phis[K])
-        self.calls.append((objective.n_robots, n))
+        self.calls.append((objective.n_robots, n, objective.i))
         j = np.array([self._value({p: x[i] for p, x in phis.items()}) for i in range(n)])
         return j, dict(fallen=np.zeros((n, objective.n_robots), int))
 
 
-def test_the_evolution_strategy_gets_the_gradients_robot_seconds_on_its_own_batch_size():
+@pytest.mark.parametrize("resample", [False, True])
+def test_the_evolution_strategy_gets_the_gradients_robot_seconds_on_its_own_batch_size(resample):
     study = Stand_in_many(["--robots", "8", "--es-robots", "2", "--es-population", "4", "--many-steps", "3",
-                           "--points-per-call", "2"])
+                           "--points-per-call", "2", "--resample" if resample else "--no-resample"])
     rows = []
     row = script.many_part(study, _logger(rows))
     # 4 gradient evaluations of 8 robots = 32 robot-seconds = 4 generations of 4 members x 2 robots, each
-    # generation in one call (2 points x 8 robots a call hold all 4 members of 2 robots).
+    # generation in one call (2 points x 8 robots a call hold all 4 members of 2 robots); with --resample
+    # evaluation i and generation g see batches i and g, else batch 0 throughout.
     assert row["gradient"]["robot_seconds"] == 32 and row["gradient"]["evaluations"] == 4
     assert row["es"]["generations"] == 4 and row["es"]["robots"] == 2 and row["es"]["robot_seconds"] == 32
-    assert study.calls == [(2, 4)] * 4 + ["held_out"]
+    batches = [0, 1, 2, 3] if resample else [0] * 4
+    assert study.calls == [("gradient", i) for i in batches] + [(2, 4, g) for g in batches] + ["held_out"]
+    assert row["resample"] is resample
     assert set(row["candidates"]) == {"defaults", "later_weights", "gradient", "cma_es_mean", "cma_es_best_member"}
     held = {name: c["held_out"] for name, c in row["candidates"].items()}
     assert held["gradient"] < held["defaults"] and held["cma_es_best_member"] <= held["defaults"] + 1e-9

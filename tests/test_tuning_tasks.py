@@ -296,6 +296,24 @@ def test_an_evolution_strategy_finds_the_minimum_of_a_bowl(strategy):
     assert history[0]["mean"] == {"x": [0.0, 0.0, 0.0], "y": 0.0}
 
 
+def test_evolve_scores_generation_g_on_the_objective_it_is_given_for_g():
+    class Stub:
+        def __init__(self, g):
+            self.g, self.robot_seconds = g, 2.0 + g
+
+    seen = []
+
+    def sweep_fn(objective, phis):
+        seen.append(objective.g)
+        return _bowl(objective, phis)
+
+    phi0 = {"x": jnp.zeros(3), "y": jnp.asarray(0.0)}
+    _, history = evolution.evolve(sweep_fn, Stub, phi0, "cma_es", population=4, generations=3, sigma=0.3, chunk=2,
+                                  progress=False)
+    assert seen == [0, 0, 1, 1, 2, 2]
+    assert [e["robot_seconds"] for e in history] == [4 * 2.0, 4 * 2.0 + 4 * 3.0, 4 * 2.0 + 4 * 3.0 + 4 * 4.0]
+
+
 def test_evolve_refuses_bad_settings():
     phi0 = {"x": jnp.zeros(2)}
     with pytest.raises(ValueError, match="unknown strategy"):
