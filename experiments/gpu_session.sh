@@ -30,7 +30,7 @@ if [ -f .whl/pin.tar.xz ]; then
 fi
 OUT=${OUT:-out/gpu}
 PARTS=${PARTS:-rollout qp rbd walk_report tune sweep robustness tune_task tune_task_mixed tune_task_many}
-W=/tmp/gpu_results
+W=${W:-/tmp/gpu_results}  # W=$OUT/... brings the parts' files back even from a call stopped at its limit
 mkdir -p "$W" "$OUT"
 { nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv
   lscpu | grep -E "Model name|^CPU\(s\)"
