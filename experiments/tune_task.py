@@ -76,7 +76,8 @@ def build_parser():
     p.add_argument("--held-out", type=int, default=8, help="held-out robots, a multiple of --robots (default 8)")
     p.add_argument("--dtype", choices=("float32", "float64"), default="float64", help="dtype (default float64)")
     p.add_argument("--window", type=int, default=None, help="estimator window [MPC steps] (default: the task's)")
-    p.add_argument("--clip", type=float, default=None, help="estimator clip norm, inf for none (default: the task's)")
+    p.add_argument("--clip", type=argtypes.positive_or_inf, default=None,
+                   help="estimator clip norm, inf for none (default: the task's)")
     p.add_argument("--tune-estimator", choices=tuple(catalog.GRADIENT_ESTIMATORS), default="first",
                    help="the gradient estimator of tune1d and many (sims.tuning.Estimator's kind; zeroth and mixed "
                         "train on antithetic pairs of one scenario each; default first)")

@@ -7,8 +7,9 @@ None of them imports JAX, so the command line parses (and answers
 ``--help``) at once.
 
 Public names:
-  positive(kind)        a number of ``kind`` (int or float), finite and > 0.
+  positive(kind, infinite=False)   a number of ``kind`` (int or float), > 0 and finite (or ``inf``).
   positive_int, positive_float   ``positive(int)``, ``positive(float)``.
+  positive_or_inf       ``positive(float, infinite=True)``: a bound that ``inf`` lifts.
   at_least(kind, low)   a finite number >= low.
   even(low)             an even integer >= low (a batch of antithetic pairs).
   positive_ints         comma-separated integers >= 1, as a list.
@@ -37,6 +38,7 @@ __all__ = [
     "positive",
     "positive_int",
     "positive_float",
+    "positive_or_inf",
     "at_least",
     "even",
     "positive_ints",
@@ -64,25 +66,26 @@ def _fail(message):
     raise argparse.ArgumentTypeError(message)
 
 
-def positive(kind):
-    """The type of a finite ``kind`` (``int`` or ``float``) greater than 0."""
-    what = "a positive integer" if kind is int else "a positive number"
+def positive(kind, infinite=False):
+    """The type of a finite ``kind`` (``int`` or ``float``) greater than 0; with ``infinite``, ``inf`` too."""
+    what = "a positive integer" if kind is int else "a positive number" + (" or inf" if infinite else "")
 
     def parse(text):
         try:
             value = kind(text)
         except ValueError:
             _fail(f"must be {what}, got {text!r}")
-        if not value > 0 or not math.isfinite(value):
+        if not value > 0 or not (math.isfinite(value) or infinite):
             _fail(f"must be {what}, got {text!r}")
         return value
 
-    parse.__name__ = f"positive_{kind.__name__}"
+    parse.__name__ = f"positive_{kind.__name__}" + ("_or_inf" if infinite else "")
     return parse
 
 
 positive_int = positive(int)
 positive_float = positive(float)
+positive_or_inf = positive(float, infinite=True)
 
 
 def at_least(kind, low):

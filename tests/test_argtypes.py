@@ -19,6 +19,13 @@ def test_positive_refuses_the_rest(kind, text):
         argtypes.positive(kind)(text)
 
 
+def test_positive_or_inf_also_accepts_inf():
+    assert argtypes.positive_or_inf("inf") == float("inf") and argtypes.positive_or_inf("0.5") == 0.5
+    for bad in ("0", "-inf", "nan", "-1", "x"):
+        with pytest.raises(argparse.ArgumentTypeError, match="must be a positive number or inf"):
+            argtypes.positive_or_inf(bad)
+
+
 def test_even():
     assert argtypes.even(2)("4") == 4 and argtypes.even(0)("0") == 0
     for low, bad in ((2, "0"), (2, "3"), (0, "-2"), (0, "1"), (2, "2.0"), (2, "x")):

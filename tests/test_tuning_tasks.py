@@ -386,6 +386,9 @@ def test_a_task_fills_the_estimator_and_batch_options_left_out(params):
     tune_cli.check(args)
     _, _, estimator, objective_at = tune_cli._objectives(args, params, leaves)
     assert (args.clip, args.resample, float(estimator.clip), objective_at) == (3.0, False, 3.0, None)
+    args = _args(["--task", TASK, "--duration", str(DURATION), "--robots", "2", "--held-out", "0", "--clip", "inf"])
+    tune_cli.check(args)
+    assert float(tune_cli._objectives(args, params, leaves)[2].clip) == float("inf")
 
 
 def test_without_a_task_the_options_keep_their_defaults():

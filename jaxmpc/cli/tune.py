@@ -91,9 +91,9 @@ def add_arguments(parser):
     parser.add_argument("--window", type=argtypes.at_least(int, 0), default=None, metavar="STEPS",
                         help="gradient estimator: truncated back-propagation window [MPC steps], 0 for none "
                         "(default: a task's; without a task, the exact gradient)")
-    parser.add_argument("--clip", type=argtypes.positive_float, default=None,
-                        help="gradient estimator: largest norm of one robot's gradient in one window (default: a "
-                        "task's; without a task, the exact gradient)")
+    parser.add_argument("--clip", type=argtypes.positive_or_inf, default=None,
+                        help="gradient estimator: largest norm of one robot's gradient in one window, inf for no "
+                        "clip (default: a task's; without a task, the exact gradient)")
     parser.add_argument("--gradient", choices=tuple(sim_catalog.GRADIENT_ESTIMATORS), default=None,
                         help="with --task: the gradient estimator, "
                         + "; ".join(f"{k}: {v}" for k, v in sim_catalog.GRADIENT_ESTIMATORS.items())
