@@ -157,7 +157,6 @@ class Study:
         self.setup = tuning.make_setup(self.params)
         self.kind = args.tune_estimator
         self.train = self.training_batch(0)
-        self.train_es = self.es_batch(0)
         if args.held_out % args.robots:
             raise SystemExit("--held-out must be a multiple of --robots")
         self.held = [self.objective(self.task.held_out_seed, i * args.robots, {})
@@ -443,6 +442,7 @@ def many_part(study, log):
     args = study.args
     sigma = {K: args.sigma_k, W: args.sigma_log, APEX: args.sigma_log}
     unsmoothed = {p: 0.0 for p in sigma}
+    es_first = study.es_batch(0)
     if args.resample:
         # Both tuners see a fresh batch at every evaluation / generation.
         value_and_grad = tuning.Resampled(study.estimate(), lambda i: study.smoothed(study.training_batch(i), sigma))
@@ -451,7 +451,7 @@ def many_part(study, log):
             return study.smoothed(study.es_batch(g), unsmoothed)
     else:
         value_and_grad = study.value_and_grad(study.smoothed(study.train, sigma))
-        es_objective = study.smoothed(study.train_es, unsmoothed)
+        es_objective = study.smoothed(es_first, unsmoothed)
     optimizer = _masked_adam(study, {K: args.many_lr[0], W: args.many_lr[1], APEX: args.many_lr[1]})
     t0 = time.perf_counter()
     phi_g, history = tuning.tune(value_and_grad, study.start, study.leaves, optimizer, args.many_steps, progress=False)
@@ -459,18 +459,18 @@ def many_part(study, log):
     grad_rs = len(history) * study.robot_seconds
     log(dict(method="gradient", loss=[e["loss"] for e in history], robot_seconds=grad_rs, seconds=grad_s,
              final=history[-1]["values"]))
-    per_generation = args.es_population * study.train_es.robot_seconds
+    per_generation = args.es_population * es_first.robot_seconds
     generations = max(int(args.es_budget * grad_rs // per_generation), 1)
     scales = {K: args.es_scales[0], W: args.es_scales[1], APEX: args.es_scales[2]}
     t0 = time.perf_counter()
     # As many robots a call as the other programs' --points-per-call x --robots, at most one generation.
-    chunk = min(max(args.points_per_call * args.robots // study.train_es.n_robots, 1), args.es_population)
+    chunk = min(max(args.points_per_call * args.robots // es_first.n_robots, 1), args.es_population)
     phi_es, es_history = evolution.evolve(study.forward, es_objective, study.start, args.es,
                                           population=args.es_population, generations=generations,
                                           sigma=args.es_sigma, scales=scales, chunk=chunk, progress=False)
     es_s = time.perf_counter() - t0
     best_member = min(es_history, key=lambda e: e["best_loss"])
-    log(dict(method=args.es, generations=generations, population=args.es_population, robots=study.train_es.n_robots,
+    log(dict(method=args.es, generations=generations, population=args.es_population, robots=es_first.n_robots,
              best_loss=[e["best_loss"] for e in es_history], mean_loss=[e["mean_loss"] for e in es_history],
              robot_seconds=es_history[-1]["robot_seconds"], seconds=es_s))
     names = ("defaults", "later_weights", "gradient", f"{args.es}_mean", f"{args.es}_best_member")
@@ -482,7 +482,7 @@ def many_part(study, log):
                gradient=dict(loss=[e["loss"] for e in history], robot_seconds=grad_rs, seconds=grad_s,
                              evaluations=len(history)),
                es=dict(strategy=args.es, population=args.es_population, generations=generations,
-                       robots=study.train_es.n_robots,
+                       robots=es_first.n_robots,
                        best_loss=[e["best_loss"] for e in es_history], mean_loss=[e["mean_loss"] for e in es_history],
                        robot_seconds=es_history[-1]["robot_seconds"], seconds=es_s),
                held_out_robot_seconds=float(len(study.held) * study.robot_seconds))

@@ -116,7 +116,7 @@ def evolve(sweep_fn, objective, phi0: dict, strategy: str = "cma_es", *, populat
     key = jax.random.PRNGKey(seed)
     key, k_init = jax.random.split(key)
     state = es.init(k_init, z0, es_params)
-    history = []
+    history, robot_seconds = [], 0.0
     bar = tqdm(total=generations, disable=not progress, desc=strategy, unit="generation")
     for g in range(generations):
         t0 = time.perf_counter()
@@ -126,6 +126,7 @@ def evolve(sweep_fn, objective, phi0: dict, strategy: str = "cma_es", *, populat
         members = [point({p: x[i] for p, x in z.items()}) for i in range(population)]
         batch = objective(g) if callable(objective) else objective
         j, aux = tuning.sweep_points(sweep_fn, batch, members, chunk or population)
+        robot_seconds += population * batch.robot_seconds
         # A member whose score is not finite ranks last.
         fitness = np.where(np.isfinite(j), j, np.inf)
         state, _ = es.tell(k_tell, z, jnp.asarray(fitness), state, es_params)
@@ -137,7 +138,7 @@ def evolve(sweep_fn, objective, phi0: dict, strategy: str = "cma_es", *, populat
             best_phi={p: np.asarray(x).tolist() for p, x in members[best].items()},
             mean_loss=float(np.mean(fitness)),
             fallen=int(np.sum(aux["fallen"])),
-            robot_seconds=(history[-1]["robot_seconds"] if history else 0.0) + population * batch.robot_seconds,
+            robot_seconds=robot_seconds,
             seconds=time.perf_counter() - t0,
         )
         history.append(entry)

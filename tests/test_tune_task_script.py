@@ -127,7 +127,7 @@ class Stand_in_many(Stand_in):
 
     def __init__(self, argv):
         super().__init__(argv)
-        self.train, self.train_es = self.training_batch(0), self.es_batch(0)
+        self.train = self.training_batch(0)
         self.robot_seconds = self.train.robot_seconds
         self.later = self.start
 
