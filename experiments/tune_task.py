@@ -3,7 +3,8 @@
 The task's objective (:mod:`sims.tuning_tasks`, default ``push_recovery``)
 depends on the footstep law; the parts, in order:
 
-  gradient  each robot's gradient in each window at the start point, for the
+  gradient  each robot's gradient in each window at the task's point (the task's
+            MPC weights, --mpc-weights, and the default k and apex), for the
             truncated estimator and for the exact gradient split into the same
             windows (``sims.tuning.Estimator``), over the --gradient-seeds
             batches: the size by window, the spread of the batch mean against the
@@ -15,17 +16,19 @@ depends on the footstep law; the parts, in order:
   tune1d    adam on k alone from each of --starts with at most --budget of the
             sweep's simulated robot-seconds; the end point on the held-out set
             against the sweep's best (--tune-estimator: the pathwise, zeroth-order
-            or mixed gradient of sims.tuning.Estimator);
+            or mixed gradient of sims.tuning.Estimator, its clip on dJ/dk alone);
   many      k, the 12 MPC state weights (log) and the swing apex height (log) by
             gradient, and an evosax strategy (--es) given the same simulated
             robot-seconds (its members scored on --es-robots robots each; with
             --resample both draw a fresh batch at every evaluation or
-            generation); both, the defaults and the original's later weights on
-            the held-out set.
+            generation), both from the seed's defaults (the later weights'
+            zero rates have no logarithm); both, the seed's defaults and the
+            original's later weights on the held-out set.
 
 Every program works on batches of --robots robots (the held-out set is cut
 into batches of that size) and every part tunes the same three leaves, the
-optimiser masked to k in the 1-D parts: a compiled program for each estimator
+optimiser masked to k in the 1-D parts, whose points hold the weights and the
+apex at the task's: a compiled program for each estimator
 (the per-window gradients, truncated and exact, unless --estimators leaves one
 out; the scores alone for the zeroth-order kind) and one for the objective at
 --points-per-call points. Figures go to --out/results.json after every item,
@@ -52,6 +55,7 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 from jaxmpc import argtypes  # noqa: E402
+from jaxmpc.catalog import STATE_WEIGHT_SETS  # noqa: E402
 from sims import catalog  # noqa: E402
 
 PARTS = ("gradient", "sweep", "tune1d", "many")
@@ -61,7 +65,7 @@ W = "mpc.state_weights"
 APEX = "swing.apex_height"
 LEAVES = f"{K},log:{W},log:{APEX}"
 RESUME_SETTINGS = ("task", "duration", "robots", "held_out", "dtype", "window", "clip", "tune_estimator", "sigma_k",
-                   "sweep_points", "sweep_range", "budget", "lr", "resample")
+                   "sweep_points", "sweep_range", "budget", "lr", "resample", "mpc_weights")
 """The settings that decide the sweep's and tune1d's figures: a rerun into the same --out with all of them
 equal keeps the rows already logged."""
 
@@ -75,6 +79,8 @@ def build_parser():
     p.add_argument("--robots", type=argtypes.even(2), default=4, help="robots per batch, even (default 4)")
     p.add_argument("--held-out", type=int, default=8, help="held-out robots, a multiple of --robots (default 8)")
     p.add_argument("--dtype", choices=("float32", "float64"), default="float64", help="dtype (default float64)")
+    p.add_argument("--mpc-weights", choices=tuple(STATE_WEIGHT_SETS), default=None,
+                   help="MPC state weights of the 1-D parts' points and of the gradient part (default: the task's)")
     p.add_argument("--window", type=int, default=None, help="estimator window [MPC steps] (default: the task's)")
     p.add_argument("--clip", type=argtypes.positive_or_inf, default=None,
                    help="estimator clip norm, inf for none (default: the task's)")
@@ -138,7 +144,7 @@ class Study:
     """The task, its objectives and the three programs every part shares."""
 
     def __init__(self, args):
-        from jaxmpc.params import default_params, later_state_weights
+        from jaxmpc.params import STATE_WEIGHTS, default_params, later_state_weights
         from sims import tuning, tuning_tasks
 
         self.args = args
@@ -153,6 +159,7 @@ class Study:
         # The later weights have zeros (angular rates): log 0 = -inf, which exp maps back to 0.
         with np.errstate(divide="ignore"):
             self.later = dict(self.start, **{W: jnp.asarray(np.log(later_state_weights()), self.dtype)})
+            self.base = dict(self.start, **{W: jnp.asarray(np.log(STATE_WEIGHTS[args.mpc_weights]()), self.dtype)})
         self.sigma_1d = {K: args.sigma_k}
         self.setup = tuning.make_setup(self.params)
         self.kind = args.tune_estimator
@@ -189,31 +196,35 @@ class Study:
     def point(self, k):
         from sims import tuning
 
-        return tuning.fresh_point(dict(self.start, **{K: jnp.asarray(k, self.dtype)}))
+        return tuning.fresh_point(dict(self.base, **{K: jnp.asarray(k, self.dtype)}))
 
-    def estimate(self, truncate=True, kind=None):
+    def estimate(self, truncate=True, kind=None, tuned=None):
         """``estimate(objective, phi)``: :func:`sims.tuning.estimate` with ``kind`` (default
-        ``--tune-estimator``), ``--clip`` and the window, on the study's compiled programs."""
+        ``--tune-estimator``), ``--clip`` and the window, on the study's compiled programs; with ``tuned``
+        (paths), the other leaves' window gradients are zeroed first, so that the clip and the finiteness
+        test of :func:`sims.tuning.combine` see only the leaves tuned."""
         from sims import tuning
 
         kind = self.kind if kind is None else kind
         estimator = tuning.Estimator(clip=self.args.clip, window=self.window, truncate=truncate, kind=kind)
         program = self.scores if kind == "zeroth" else self.gradients
         gradients = functools.partial(program, window=self.window if kind != "zeroth" else 0, truncate=truncate)
+        if tuned is not None and kind != "zeroth":
+            gradients = _keeping(gradients, tuned)
         return functools.partial(tuning.estimate, estimator=estimator, gradients=gradients)
 
-    def value_and_grad(self, objective, truncate=True, kind=None):
+    def value_and_grad(self, objective, truncate=True, kind=None, tuned=None):
         """The estimator's ``value_and_grad(phi)`` on ``objective`` (:meth:`estimate`)."""
-        return functools.partial(self.estimate(truncate, kind), objective)
+        return functools.partial(self.estimate(truncate, kind, tuned), objective)
 
     def training(self):
-        """tune1d's ``value_and_grad(phi)``: on the training batch, or with --resample on batch ``i`` of
-        the training seed at evaluation ``i`` (:class:`sims.tuning.Resampled`)."""
+        """tune1d's ``value_and_grad(phi)`` of k alone: on the training batch, or with --resample on batch
+        ``i`` of the training seed at evaluation ``i`` (:class:`sims.tuning.Resampled`)."""
         from sims import tuning
 
         if not self.args.resample:
-            return self.value_and_grad(self.train)
-        return tuning.Resampled(self.estimate(), self.training_batch)
+            return self.value_and_grad(self.train, tuned=(K,))
+        return tuning.Resampled(self.estimate(tuned=(K,)), self.training_batch)
 
     def window_gradients(self, objective, phi, truncate=True):
         """``((scores, aux), grads)``: :func:`sims.tuning.window_gradients` at ``phi``, per robot and window."""
@@ -242,6 +253,16 @@ class Study:
         return self.train.robot_seconds
 
 
+def _keeping(gradients, paths):
+    """``gradients(objective, psi)`` with the window gradients of the leaves not in ``paths`` zeroed."""
+
+    def kept(objective, psi):
+        out, grads = gradients(objective, psi)
+        return out, {p: g if p in paths else jnp.zeros_like(g) for p, g in grads.items()}
+
+    return kept
+
+
 def gradient_part(study, log):
     """Per-robot, per-window gradients (truncated and exact), their spread against the batch size, and
     central differences on the same robots."""
@@ -249,7 +270,7 @@ def gradient_part(study, log):
 
     args = study.args
     objectives = [study.objective(s, 0, study.sigma_1d) for s in args.gradient_seeds]
-    phi = study.start
+    phi = study.point(float(study.base[K]))
     out = {}
     for name in [e for e in args.estimators if e != "zeroth"]:
         truncate = name == "truncated"
@@ -473,7 +494,7 @@ def many_part(study, log):
     log(dict(method=args.es, generations=generations, population=args.es_population, robots=es_first.n_robots,
              best_loss=[e["best_loss"] for e in es_history], mean_loss=[e["mean_loss"] for e in es_history],
              robot_seconds=es_history[-1]["robot_seconds"], seconds=es_s))
-    names = ("defaults", "later_weights", "gradient", f"{args.es}_mean", f"{args.es}_best_member")
+    names = ("seed_defaults", "later_weights", "gradient", f"{args.es}_mean", f"{args.es}_best_member")
     points = [study.start, study.later, phi_g, phi_es, tuning.fresh_point(best_member["best_phi"])]
     held, _, fallen = study.held_out(points)
     candidates = {n: dict(held_out=float(v), fallen=int(f), values=_lists(study.leaves.to_params(p)))
@@ -569,6 +590,12 @@ def resumed_log(previous, args):
     return previous.get("log", {})
 
 
+def without_figures(results):
+    """``results`` less the parts' figures, log and times: those of a run of other settings (e.g. the sweep
+    that tune1d reads) do not describe this one."""
+    return {k: v for k, v in results.items() if k not in ("log", "part_seconds") + PARTS}
+
+
 def main(argv=None):
     from sims import tuning_tasks
 
@@ -576,6 +603,7 @@ def main(argv=None):
     task = tuning_tasks.get_task(args.task)
     args.clip = task.clip if args.clip is None else args.clip
     args.resample = task.resample if args.resample is None else args.resample
+    args.mpc_weights = task.mpc_weights if args.mpc_weights is None else args.mpc_weights
     if args.dtype == "float64":
         jax.config.update("jax_enable_x64", True)
     if args.cache_dir:
@@ -601,7 +629,7 @@ def main(argv=None):
 
     done = resumed_log(previous, args)
     if not done:
-        results.pop("log", None)
+        results = without_figures(results)
     for part in args.parts:
         t0 = time.perf_counter()
         if part == "gradient":

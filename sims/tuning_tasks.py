@@ -7,9 +7,10 @@ velocity errors to correct: their commands step (from rest to a forward
 and lateral speed, a turn switched on and off), their base is pushed
 sideways once, and they walk on ground of random friction carrying a
 payload the controller is not told (:mod:`sims.disturbances`), for several
-seconds. The score is the tracking error plus an instability penalty:
-height and tilt errors (smooth) and a fixed cost per fallen step
-(:class:`sims.tuning.Weights`).
+seconds. The controller starts from the task's MPC state weights (the
+original's later ones, :meth:`Task.controller`). The score is the tracking
+error plus an instability penalty: height and tilt errors (smooth) and a
+fixed cost per fallen step (:class:`sims.tuning.Weights`).
 
 A task draws two batches from different seeds: a training batch, on which
 the parameters are tuned, and a held-out batch, on which they are compared
@@ -20,7 +21,8 @@ and a held-out set can be cut into batches of one size (``first``), which
 share one compiled program.
 
 Public names:
-  Task                  what a task fixes (scenarios, duration, scoring, estimator); ``with_duration``.
+  Task                  what a task fixes (scenarios, duration, controller weights, scoring, estimator);
+                        ``with_duration``, ``controller``.
   TASKS                 the tasks by name (names and one-line descriptions: :data:`sims.catalog.TUNING_TASKS`).
   get_task(name)        a task by name.
   scenario_batch(...)   a batch of a task's robots (:class:`sims.tuning.Batch`).
@@ -33,8 +35,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxmpc import catalog as jaxmpc_catalog
 from jaxmpc import joystick
-from jaxmpc.params import Params
+from jaxmpc.params import Params, with_state_weights
 from sims import catalog
 from sims import disturbances as dist
 from sims import tuning
@@ -67,6 +70,13 @@ class Task:
       friction: foot/ground friction coefficient mu.
       payload: mass added at the base's centre of mass [kg], not told to
         the controller.
+      mpc_weights: the MPC state weights the controller starts from
+        (:data:`jaxmpc.catalog.STATE_WEIGHT_SETS`): the original's later ones,
+        because with the seed's soft height loop the untold payload sinks
+        and fells most robots within the 3 s whatever k is (16 held-out
+        robots at k = 0.03: 9 fallen against 5, J 0.363 against 0.208;
+        experiments/RESULTS.md, twelfth session), and their stiff height
+        loop is what the 1 m/s commands need.
       velocity_weights, height_weight, tilt_weight, fall_cost: the score
         (:func:`sims.tuning.make_weights`).
       train_seed, train_robots: the training batch.
@@ -99,6 +109,7 @@ class Task:
     push_window: tuple = (0.5, 2.4)
     friction: tuple = (0.5, 1.0)
     payload: tuple = (0.0, 0.5)
+    mpc_weights: str = "later"
     velocity_weights: tuple = (1.0, 1.0, 0.1)
     height_weight: float = 100.0
     tilt_weight: float = 1.0
@@ -130,6 +141,15 @@ class Task:
             raise ValueError(f"task {self.name!r}: pushes must be non-negative and end within the rollout")
         if self.friction[0] <= 0 or self.payload[0] < 0:
             raise ValueError(f"task {self.name!r}: friction must be positive and payloads non-negative")
+        if self.mpc_weights not in jaxmpc_catalog.STATE_WEIGHT_SETS:
+            raise ValueError(f"task {self.name!r}: unknown MPC state weights {self.mpc_weights!r}; choose one of "
+                             f"{', '.join(jaxmpc_catalog.STATE_WEIGHT_SETS)}")
+
+    def controller(self, params: Params) -> Params:
+        """``params`` with the task's MPC state weights (:func:`jaxmpc.params.with_state_weights`), the
+        controller its robots start from."""
+        self.check()
+        return with_state_weights(params, self.mpc_weights)
 
     def with_duration(self, duration: float) -> "Task":
         """The task with every time of its scenarios (steps, rise, push window, score start) scaled by
@@ -231,7 +251,8 @@ def objective(task: Task, params: Params, leaves: tuning.LeafSpec, *, seed: int,
 
     Args:
       task: the task.
-      params: controller parameters (their dtype is the objective's).
+      params: controller parameters (their dtype is the objective's; the
+        task's own are :meth:`Task.controller` of the defaults).
       leaves: the tuned leaves.
       seed, n_robots, first: the batch (the task's ``train_seed`` or
         ``held_out_seed``; :func:`scenario_batch`).

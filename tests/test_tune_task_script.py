@@ -118,6 +118,30 @@ def test_only_a_run_of_the_same_settings_is_resumed():
     assert script.resumed_log(previous, other) == previous["log"]
 
 
+def test_a_run_of_other_settings_keeps_none_of_the_parts_figures():
+    previous = dict(settings={}, device="cpu", task={}, log={}, part_seconds={}, sweep={}, tune1d=[], many={},
+                    gradient={})
+    assert script.without_figures(previous) == dict(settings={}, device="cpu", task={})
+
+
+def test_the_1d_estimator_clips_the_gradient_of_k_alone():
+    """Window gradients of k within the clip beside large ones of the held leaves: zeroed before
+    :func:`sims.tuning.combine`, the held leaves neither clip k's gradient nor, non-finite, drop its window."""
+    g_k = np.array([[0.3, -0.2], [0.1, 0.4]])
+    big = np.full((2, 2, 12), 50.0)
+    big[1, 0, 3] = np.nan
+    grads = {K: g_k, script.W: big, script.APEX: np.full((2, 2), 20.0)}
+    program = lambda objective, psi: (("scores", "aux"), grads)  # noqa: E731
+    out, kept = script._keeping(program, (K,))(None, None)
+    assert out == ("scores", "aux")
+    g, info = tuning.combine(kept, 1.0)
+    assert float(g[K]) == pytest.approx(g_k.sum(axis=1).mean()) and int(np.sum(info["clipped"])) == 0
+    assert int(np.sum(info["nonfinite"])) == 0 and float(np.abs(g[script.W]).max()) == 0.0
+    g, info = tuning.combine(grads, 1.0)
+    assert int(np.sum(info["clipped"])) == 3 and int(np.sum(info["nonfinite"])) == 1
+    assert abs(float(g[K])) < 0.05
+
+
 class Stand_in_many(Stand_in):
     """The many-leaf part's view of ``Study``: a quadratic in every leaf, training batches of given sizes."""
 
@@ -181,7 +205,8 @@ def test_the_evolution_strategy_gets_the_gradients_robot_seconds_on_its_own_batc
     batches = [0, 1, 2, 3] if resample else [0] * 4
     assert study.calls == [("gradient", i) for i in batches] + [(2, 4, g) for g in batches] + ["held_out"]
     assert row["resample"] is resample
-    assert set(row["candidates"]) == {"defaults", "later_weights", "gradient", "cma_es_mean", "cma_es_best_member"}
+    assert set(row["candidates"]) == {"seed_defaults", "later_weights", "gradient", "cma_es_mean",
+                                      "cma_es_best_member"}
     held = {name: c["held_out"] for name, c in row["candidates"].items()}
-    assert held["gradient"] < held["defaults"] and held["cma_es_best_member"] <= held["defaults"] + 1e-9
+    assert held["gradient"] < held["seed_defaults"] and held["cma_es_best_member"] <= held["seed_defaults"] + 1e-9
     assert [r.get("method") for r in rows] == ["gradient", "cma_es", None]

@@ -22,7 +22,7 @@ import pytest
 
 from jaxmpc import centroidal
 from jaxmpc.cli import tune as tune_cli
-from jaxmpc.params import default_params
+from jaxmpc.params import default_params, later_state_weights
 from sims import catalog, evolution, tuning, tuning_tasks
 
 K = "footsteps.k_feedback"
@@ -58,6 +58,17 @@ def test_the_catalog_names_the_tasks():
         tuning_tasks.get_task("nope")
 
 
+def test_the_task_controller_starts_from_its_mpc_weights(params):
+    task = tuning_tasks.get_task(TASK)
+    assert task.mpc_weights == "later"
+    controller = task.controller(params)
+    np.testing.assert_array_equal(controller.mpc.state_weights, later_state_weights())
+    assert controller.mpc.state_weights.dtype == params.mpc.state_weights.dtype
+    assert float(controller.footsteps.k_feedback) == float(params.footsteps.k_feedback)
+    seed = dataclasses.replace(task, mpc_weights="seed").controller(params)
+    np.testing.assert_array_equal(seed.mpc.state_weights, params.mpc.state_weights)
+
+
 @pytest.mark.parametrize(
     "change, message",
     [
@@ -68,6 +79,7 @@ def test_the_catalog_names_the_tasks():
         (dict(turn_length=(0.4, 2.0)), "in order"),
         (dict(push_window=(0.5, 2.95)), "end within the rollout"),
         (dict(friction=(0.0, 1.0)), "friction must be positive"),
+        (dict(mpc_weights="stiff"), "unknown MPC state weights 'stiff'; choose one of seed, later"),
     ],
 )
 def test_a_bad_task_is_refused(change, message):
@@ -506,7 +518,8 @@ def test_jaxmpc_tune_task_tunes_on_the_training_batch_and_reports_the_held_out_o
     proc = jaxmpc(argv, env, tmp_path)
     assert "Traceback" not in proc.stderr
     figures = json.loads((out / "tune.json").read_text())
-    assert figures["task"] == TASK and figures["dtype"] == "float32"
+    assert figures["task"] == TASK and figures["dtype"] == "float32" and figures["mpc_weights"] == "later"
+    assert any(line.split() == ["MPC", "state", "weights", "later"] for line in proc.stdout.splitlines()), proc.stdout
     assert figures["estimator"] == dict(window=WINDOW, clip=1.0, kind="first") and figures["resample"]
     assert "a fresh training batch at every evaluation" in proc.stdout, proc.stdout
     grads = [e["grad"][K] for e in figures["history"]]

@@ -35,12 +35,12 @@ def friction(parser, help="foot/ground friction coefficient (default 1.0)"):
     parser.add_argument("--friction", type=argtypes.positive_float, default=1.0, help=help)
 
 
-def mpc_weights(parser):
-    """``--mpc-weights seed|later``."""
+def mpc_weights(parser, default="seed", default_help="seed"):
+    """``--mpc-weights seed|later`` (``default`` None: the command fills it in; ``default_help`` says with what)."""
     parser.add_argument("--mpc-weights", type=argtypes.choice(catalog.STATE_WEIGHT_SETS, "MPC state weights"),
-                        default="seed",
+                        default=default,
                         help="MPC state weights: seed (2020) or later (the original's later, stiffer height and yaw; "
-                             "needed for 1 m/s, pacing and bounding) (default seed)")
+                             f"needed for 1 m/s, pacing and bounding) (default {default_help})")
 
 
 def chunks(parser):

@@ -71,6 +71,7 @@ def add_arguments(parser):
                         help=f"gait: {', '.join(catalog.GAITS)} (default {d['gait']})")
     options.robot(parser)
     options.estimator(parser)
+    options.mpc_weights(parser, default=None, default_help="a task's, later for push_recovery; else seed")
     parser.add_argument("--vx", type=argtypes.low_high, default=None,
                         help="range of commanded vx [m/s] (default 0,0.5; a negative low as --vx=-0.2,0.3)")
     parser.add_argument("--vy", type=argtypes.low_high, default=None,
@@ -163,7 +164,9 @@ def _start_point(args, params, leaves):
         values[path] = jnp.broadcast_to(value, jnp.shape(values[path]))
     for path, lg in zip(leaves.paths, leaves.log):
         if lg and not bool(jnp.all(values[path] > 0)):
-            raise ValueError(f"--init / the default of log:{path} must be positive")
+            raise ValueError(f"--init / the default of log:{path} must be positive"
+                             + (" (the later MPC weights have zeros: --mpc-weights seed, or --init the weights)"
+                                if path == "mpc.state_weights" else ""))
     return leaves.from_params(values)
 
 
@@ -171,7 +174,7 @@ _RECORDED = ("leaves", "init", "optimizer", "lr", "robots", "duration", "start",
              "base_velocity_std", "velocity_weights", "height_weight", "energy_weight", "smoothing", "friction", "seed",
              "dtype")
 _ADDED = dict(task=None, window=None, clip=None, held_out=None, robot="solo12", estimator="perfect", gradient=None,
-              resample=None)
+              resample=None, mpc_weights="seed")
 """Settings recorded after the first tuning folders, each with the value runs had before it existed: left
 out of the record at that value, so those folders stay resumable (:class:`sims.runner.Folder`'s
 ``optional``)."""
@@ -284,11 +287,13 @@ def run(args) -> dict:
     import pandas as pd
 
     from jaxmpc import compilation
-    from jaxmpc.params import default_params
-    from sims import runner, tuning
+    from jaxmpc.params import default_params, with_state_weights
+    from sims import runner, tuning, tuning_tasks
 
     dtype = jnp.float32 if args.dtype == "float32" else jnp.float64
-    params = default_params(dtype, robot=args.robot)
+    if args.mpc_weights is None:
+        args.mpc_weights = "seed" if args.task is None else tuning_tasks.get_task(args.task).mpc_weights
+    params = with_state_weights(default_params(dtype, robot=args.robot), args.mpc_weights)
     leaves = tuning.parse_leaves(args.leaves, params)
     phi0 = _start_point(args, params, leaves)
     if args.sweep is not None and (len(leaves.paths) != 1 or np.ndim(phi0[leaves.paths[0]]) != 0):
@@ -381,7 +386,8 @@ def run(args) -> dict:
 
     best = min(rows, key=lambda r: r["loss"])
     figures = dict(
-        task=args.task, leaves=list(leaves.paths), log=list(leaves.log), optimizer=args.optimizer, lr=args.lr,
+        task=args.task, mpc_weights=args.mpc_weights, leaves=list(leaves.paths), log=list(leaves.log),
+        optimizer=args.optimizer, lr=args.lr,
         steps=args.steps, robots=args.robots, duration=args.duration, dtype=args.dtype,
         device=jax.devices()[0].platform, devices=int(objective.mesh.devices.size), resumed_at=start,
         estimator=None if estimator is None else dict(window=estimator.window, clip=float(estimator.clip),
@@ -414,6 +420,7 @@ def run(args) -> dict:
     pairs = [
         ("task", args.task or "(none: constant commands)"),
         ("leaves", ", ".join(("log:" if lg else "") + p for p, lg in zip(leaves.paths, leaves.log))),
+        ("MPC state weights", args.mpc_weights),
         ("robots x duration", f"{size}, {figures['device']}, split over {figures['devices']} device(s)"),
         ("gradient", ("exact (reverse mode)" if estimator is None else _describe(estimator))
          + ("; a fresh training batch at every evaluation" if objective_at is not None else "")),
