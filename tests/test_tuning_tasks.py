@@ -403,6 +403,15 @@ def test_a_task_fills_the_estimator_and_batch_options_left_out(params):
     assert float(tune_cli._objectives(args, params, leaves)[2].clip) == float("inf")
 
 
+def test_the_summary_names_each_gradient_estimator():
+    lines = {kind: tune_cli._describe(tuning.Estimator(window=WINDOW, clip=5.0, kind=kind))
+             for kind in catalog.GRADIENT_ESTIMATORS}
+    assert lines["first"] == f"estimator: pathwise, windows of {WINDOW} MPC steps, clip 5"
+    assert lines["mixed"] == (f"estimator: mixed, pathwise (windows of {WINDOW} MPC steps, clip 5) and zeroth-order "
+                              "by inverse variance")
+    assert lines["zeroth"].startswith("estimator: zeroth-order")
+
+
 def test_without_a_task_the_options_keep_their_defaults():
     args = _args([])
     tune_cli.check(args)
@@ -504,13 +513,13 @@ def test_the_zeroth_order_and_mixed_estimates_through_the_closed_loop(task, para
 
 
 def test_jaxmpc_tune_task_tunes_on_the_training_batch_and_reports_the_held_out_one(tmp_path):
-    """The pathwise estimator at the task's clip, resampling its training batch, then ``--gradient mixed
-    --no-resample --clip 5`` on the same programs (a compilation cache of the test's own keeps the second
-    run from compiling them again)."""
+    """The pathwise estimator at the task's clip and weights, resampling its training batch; a rerun into
+    the folder with another window is refused. (The mixed estimator through the same program:
+    test_the_zeroth_order_and_mixed_estimates_through_the_closed_loop; a second subprocess run of it cost CI
+    1.5-3 minutes of compilation.)"""
     from test_commands import jaxmpc
 
-    env = dict(os.environ, JAXMPC_CACHE_DIR=str(tmp_path / "cache"), PYTHONUNBUFFERED="1")
-    env.pop("JAXMPC_CACHE", None)
+    env = dict(os.environ, JAXMPC_CACHE="off", PYTHONUNBUFFERED="1")
     out = tmp_path / "tune"
     argv = ["tune", "--task", TASK, "--duration", str(DURATION), "--robots", str(N_ROBOTS), "--held-out", "2",
             "--window", str(WINDOW), "--steps", "1", "--sweep", "2", "--sweep-range=0,0.1", "--no-progress",
@@ -542,14 +551,6 @@ def test_jaxmpc_tune_task_tunes_on_the_training_batch_and_reports_the_held_out_o
     other[other.index("--window") + 1] = "25"
     proc = jaxmpc(other, env, tmp_path, check=False)
     assert proc.returncode == 2 and "window" in proc.stderr and "differ" in proc.stderr, proc.stderr
-    mixed = tmp_path / "mixed"
-    proc = jaxmpc([*argv[:-1], str(mixed), "--gradient", "mixed", "--no-resample", "--clip", "5"], env, tmp_path)
-    figures = json.loads((mixed / "tune.json").read_text())
-    assert figures["estimator"] == dict(window=WINDOW, clip=5.0, kind="mixed") and not figures["resample"]
-    assert "a fresh training batch" not in proc.stdout, proc.stdout
-    grads = [e["grad"][K] for e in figures["history"]]
-    assert len(grads) == 2 and np.all(np.isfinite(grads)) and any(g != 0 for g in grads), grads
-    assert "estimator: mixed, pathwise" in proc.stdout, proc.stdout
 
 
 def test_jaxmpc_tune_task_with_the_zeroth_order_estimator(tmp_path):
