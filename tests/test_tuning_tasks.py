@@ -553,6 +553,16 @@ def test_jaxmpc_tune_task_tunes_on_the_training_batch_and_reports_the_held_out_o
     assert proc.returncode == 2 and "window" in proc.stderr and "differ" in proc.stderr, proc.stderr
 
 
+def test_log_weights_of_the_later_set_are_refused_with_the_way_out(tmp_path):
+    from test_commands import jaxmpc
+
+    env = dict(os.environ, JAXMPC_CACHE="off")
+    proc = jaxmpc(["tune", "--task", TASK, "--leaves", f"{K},log:mpc.state_weights", "--steps", "0"], env, tmp_path,
+                  check=False)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr, proc.stderr
+    assert "log:mpc.state_weights needs a positive value" in proc.stderr and "--mpc-weights seed" in proc.stderr
+
+
 def test_jaxmpc_tune_task_with_the_zeroth_order_estimator(tmp_path):
     """``--gradient zeroth`` in float32: the objective's program alone (no reverse pass), a paired training
     batch, finite estimates; ``--gradient`` without a task is refused."""

@@ -164,9 +164,7 @@ def _start_point(args, params, leaves):
         values[path] = jnp.broadcast_to(value, jnp.shape(values[path]))
     for path, lg in zip(leaves.paths, leaves.log):
         if lg and not bool(jnp.all(values[path] > 0)):
-            raise ValueError(f"--init / the default of log:{path} must be positive"
-                             + (" (the later MPC weights have zeros: --mpc-weights seed, or --init the weights)"
-                                if path == "mpc.state_weights" else ""))
+            raise ValueError(f"--init / the default of log:{path} must be positive")
     return leaves.from_params(values)
 
 
@@ -294,7 +292,13 @@ def run(args) -> dict:
     if args.mpc_weights is None:
         args.mpc_weights = "seed" if args.task is None else tuning_tasks.get_task(args.task).mpc_weights
     params = with_state_weights(default_params(dtype, robot=args.robot), args.mpc_weights)
-    leaves = tuning.parse_leaves(args.leaves, params)
+    try:
+        leaves = tuning.parse_leaves(args.leaves, params)
+    except ValueError as e:
+        if args.mpc_weights == "later" and "log:mpc.state_weights" in str(e):
+            raise ValueError(f"{e}: the later MPC weights have zeros (--mpc-weights seed starts from the seed's)") \
+                from None
+        raise
     phi0 = _start_point(args, params, leaves)
     if args.sweep is not None and (len(leaves.paths) != 1 or np.ndim(phi0[leaves.paths[0]]) != 0):
         raise ValueError("--sweep needs exactly one scalar tuned leaf (--leaves)")
