@@ -270,7 +270,7 @@ def gradient_part(study, log):
 
     args = study.args
     objectives = [study.objective(s, 0, study.sigma_1d) for s in args.gradient_seeds]
-    phi = study.point(float(study.base[K]))
+    phi = tuning.fresh_point(study.base)
     out = {}
     for name in [e for e in args.estimators if e != "zeroth"]:
         truncate = name == "truncated"

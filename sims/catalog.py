@@ -58,8 +58,8 @@ BENCHMARKS = {
 
 TUNING_TASKS = {
     "push_recovery": "3 s of walking trot: command steps from rest to 0.3-1 m/s, a turn on and off, a 1-3 N s lateral "
-                     "push, friction 0.5-1, an untold 0-0.5 kg payload, the original's later MPC weights; tracking error, height and tilt errors and a "
-                     "cost per fallen step",
+                     "push, friction 0.5-1, an untold 0-0.5 kg payload, the original's later MPC weights; tracking "
+                     "error, height and tilt errors and a cost per fallen step",
 }
 """``jaxmpc tune --task NAME`` -> what the task's robots do and how they are scored."""
 
