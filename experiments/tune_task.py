@@ -600,10 +600,7 @@ def main(argv=None):
     from sims import tuning_tasks
 
     args = build_parser().parse_args(argv)
-    task = tuning_tasks.get_task(args.task)
-    args.clip = task.clip if args.clip is None else args.clip
-    args.resample = task.resample if args.resample is None else args.resample
-    args.mpc_weights = task.mpc_weights if args.mpc_weights is None else args.mpc_weights
+    tuning_tasks.get_task(args.task).fill(args, "clip", "resample", "mpc_weights")
     if args.dtype == "float64":
         jax.config.update("jax_enable_x64", True)
     if args.cache_dir:

@@ -141,14 +141,24 @@ STATE_WEIGHTS = dict(zip(catalog.STATE_WEIGHT_SETS, (default_state_weights, late
 """Named state-weight sets of the MPC: the seed's (2020) and the original's later ones."""
 
 
+def check_state_weights(name: str) -> str:
+    """``name`` if it names MPC state weights (a key of :data:`STATE_WEIGHTS`).
+
+    Raises:
+      ValueError: if it does not.
+    """
+    if name not in STATE_WEIGHTS:
+        raise ValueError(f"unknown MPC state weights {name!r}; choose one of {', '.join(STATE_WEIGHTS)}")
+    return name
+
+
 def with_state_weights(params: "Params", name: str) -> "Params":
     """``params`` with the MPC state weights named ``name`` (a key of :data:`STATE_WEIGHTS`).
 
     Raises:
       ValueError: if ``name`` is not a key of :data:`STATE_WEIGHTS`.
     """
-    if name not in STATE_WEIGHTS:
-        raise ValueError(f"unknown MPC state weights {name!r}; choose one of {', '.join(STATE_WEIGHTS)}")
+    check_state_weights(name)
     weights = jnp.asarray(STATE_WEIGHTS[name](), params.mpc.state_weights.dtype)
     return params.replace(mpc=params.mpc.replace(state_weights=weights))
 

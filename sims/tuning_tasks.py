@@ -35,9 +35,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxmpc import catalog as jaxmpc_catalog
 from jaxmpc import joystick
-from jaxmpc.params import Params, with_state_weights
+from jaxmpc.params import Params, check_state_weights, with_state_weights
 from sims import catalog
 from sims import disturbances as dist
 from sims import tuning
@@ -141,9 +140,19 @@ class Task:
             raise ValueError(f"task {self.name!r}: pushes must be non-negative and end within the rollout")
         if self.friction[0] <= 0 or self.payload[0] < 0:
             raise ValueError(f"task {self.name!r}: friction must be positive and payloads non-negative")
-        if self.mpc_weights not in jaxmpc_catalog.STATE_WEIGHT_SETS:
-            raise ValueError(f"task {self.name!r}: unknown MPC state weights {self.mpc_weights!r}; choose one of "
-                             f"{', '.join(jaxmpc_catalog.STATE_WEIGHT_SETS)}")
+        try:
+            check_state_weights(self.mpc_weights)
+        except ValueError as e:
+            raise ValueError(f"task {self.name!r}: {e}") from None
+
+    def fill(self, args, *names: str, **renamed: str):
+        """``args`` (an ``argparse.Namespace``) with each of its settings ``names`` that is None set to the
+        task's attribute of that name, and each ``renamed`` setting (``setting="attribute"``) to the task's
+        attribute named: the task's defaults for what a command line leaves unset."""
+        for name, attribute in dict({n: n for n in names}, **renamed).items():
+            if getattr(args, name) is None:
+                setattr(args, name, getattr(self, attribute))
+        return args
 
     def controller(self, params: Params) -> Params:
         """``params`` with the task's MPC state weights (:func:`jaxmpc.params.with_state_weights`), the

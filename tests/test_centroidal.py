@@ -648,6 +648,9 @@ def test_later_state_weights_are_the_originals_and_hold_the_height_more_stiffly(
     np.testing.assert_array_equal(later.mpc.state_weights, P.later_state_weights())
     with pytest.raises(ValueError, match="unknown MPC state weights 'stiff'; choose one of"):
         P.with_state_weights(later, "stiff")
+    assert [P.check_state_weights(name) for name in P.STATE_WEIGHTS] == ["seed", "later"]
+    with pytest.raises(ValueError, match="unknown MPC state weights 'stiff'; choose one of seed, later"):
+        P.check_state_weights("stiff")
     x0 = np.zeros(12)
     x0[2] = robot["height"] + 0.01
     prob = standing_problem(robot, [1, 1, 1, 1], x0=x0)

@@ -69,6 +69,16 @@ def test_the_task_controller_starts_from_its_mpc_weights(params):
     np.testing.assert_array_equal(seed.mpc.state_weights, params.mpc.state_weights)
 
 
+def test_fill_gives_a_command_line_the_task_defaults_it_left_unset():
+    import argparse
+
+    task = tuning_tasks.get_task(TASK)
+    args = argparse.Namespace(clip=None, resample=False, mpc_weights=None, robots=None, seed=7)
+    assert task.fill(args, "clip", "resample", "mpc_weights", robots="train_robots", seed="train_seed") is args
+    assert (args.clip, args.resample, args.mpc_weights) == (task.clip, False, task.mpc_weights)
+    assert (args.robots, args.seed) == (task.train_robots, 7)
+
+
 @pytest.mark.parametrize(
     "change, message",
     [

@@ -232,12 +232,8 @@ def _objectives(args, params, leaves):
     task = tuning_tasks.get_task(args.task)
     if args.duration is not None:
         task = task.with_duration(args.duration)
-    args.robots = task.train_robots if args.robots is None else args.robots
     args.duration = task.duration
-    args.seed = task.train_seed if args.seed is None else args.seed
-    args.held_out = task.held_out_robots if args.held_out is None else args.held_out
-    args.clip = task.clip if args.clip is None else args.clip
-    args.resample = task.resample if args.resample is None else args.resample
+    task.fill(args, "clip", "resample", robots="train_robots", seed="train_seed", held_out="held_out_robots")
     if args.held_out and args.seed == task.held_out_seed:
         raise ValueError(f"--seed {args.seed} is the held-out batch's seed: choose another training seed")
     window = task.window if args.window is None else args.window
@@ -289,8 +285,10 @@ def run(args) -> dict:
     from sims import runner, tuning, tuning_tasks
 
     dtype = jnp.float32 if args.dtype == "float32" else jnp.float64
-    if args.mpc_weights is None:
-        args.mpc_weights = "seed" if args.task is None else tuning_tasks.get_task(args.task).mpc_weights
+    if args.task is None:
+        args.mpc_weights = args.mpc_weights or "seed"
+    else:
+        tuning_tasks.get_task(args.task).fill(args, "mpc_weights")
     params = with_state_weights(default_params(dtype, robot=args.robot), args.mpc_weights)
     try:
         leaves = tuning.parse_leaves(args.leaves, params)
