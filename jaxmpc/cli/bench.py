@@ -32,7 +32,7 @@ RBD_ROBOTS = ("solo12", "go2", "anymal_c", "go1")
 """Robots ``bench rbd`` times (:data:`jaxmpc.benchmarks.rbd.ROBOTS`)."""
 H100_BANDWIDTH_GBS = 3350.0
 """H100 SXM HBM3 bandwidth [GB/s], the floor's default."""
-DEFAULT_COMPACTION = 16
+DEFAULT_COMPACTION = 4
 """The QP solver's default batch-aware loop ratio (:attr:`jaxmpc.qp.Settings.compaction`)."""
 
 
