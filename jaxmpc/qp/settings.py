@@ -77,12 +77,12 @@ class Settings:
         cost follows the batch's typical member, not its slowest; results do
         not change. 0: a plain ``while_loop``, in which ``vmap`` runs every
         member until the slowest stops. 0 or an integer >= 2. The default 4
-        gives the small batches of CPU runs buffers too (16 -> 4, 32 -> 8 ->
-        2; at 16 none below 256): on the push-recovery task's closed loop in
-        float32, where a few MPC solves a step run to ``max_iter``, 16
-        robots x 3 s ran 2.9x faster than at 16 and 32 x 1 s 1.6x, for 10 s
-        more compilation (2: 3.9x and 2.3x, for 40 s more;
-        experiments/RESULTS.md, fourteenth session).
+        gives the small batches of CPU runs buffers too (8 -> 2, 16 -> 4,
+        32 -> 8 -> 2; at 16 no batch below 32 has one): on the push-recovery
+        task's closed loop in float32, where a few MPC solves a step run to
+        ``max_iter``, 16 robots x 3 s ran 2.9x faster than at 16 and 32 x 1 s
+        1.6x, for 3-10 s more compilation (2: 3.9x and 2.3x, for 18-38 s
+        more; experiments/RESULTS.md, fourteenth session).
       kkt: linear-system back-end: ``'cholesky'`` (dense factor, two
         triangular solves an iteration), ``'inverse'`` (explicit inverse, one
         matrix-vector product an iteration), ``'banded'`` (block-tridiagonal
