@@ -57,13 +57,14 @@ part tune "${T_TUNE:-110}" python3 experiments/tune_k.py --parts cost --robots $
 # sweep's calls and tune1d's starts logged there with the same settings are not run again.
 if [ -n "${TASK_FROM:-}" ] && [ -f "$TASK_FROM/results.json" ]; then mkdir -p "$W/tune_task" && cp "$TASK_FROM/results.json" "$W/tune_task/"; fi
 part tune_task "${T_TASK:-500}" python3 experiments/tune_task.py --parts sweep,tune1d --estimators truncated --robots ${TASK_ROBOTS:-256} --held-out ${TASK_HELD_OUT:-1024} --points-per-call ${TASK_POINTS:-8} ${TASK_CLIP:+--clip $TASK_CLIP} ${TASK_ARGS:-} --dtype float32 --out "$W/tune_task"
-# The mixed estimator's 1-D runs against the same sweep (copied: tune1d reads the sweep's budget and best):
+# The mixed estimator's 1-D runs against the same sweep (copied whole: tune1d keeps the sweep of a run that
+# differs from it in the estimator's settings alone, and reads its budget and best):
 # this call's tune_task part, else TASK_SWEEP (default experiments/results/tune_task_gpu/results.json, an
 # earlier call's, committed), so that the two parts can take a call each.
 mkdir -p "$W/tune_task_mixed"
 SWEEP_FROM="$W/tune_task/results.json"
 [ -f "$SWEEP_FROM" ] || SWEEP_FROM=${TASK_SWEEP:-experiments/results/tune_task_gpu/results.json}
-[ -f "$SWEEP_FROM" ] && python3 -c "import json, sys; r = json.load(open(sys.argv[1])); json.dump(dict(sweep=r['sweep']), open(sys.argv[2], 'w'))" "$SWEEP_FROM" "$W/tune_task_mixed/results.json"
+[ -f "$SWEEP_FROM" ] && cp "$SWEEP_FROM" "$W/tune_task_mixed/results.json"
 # TASK_MIXED_FROM (an earlier call's tune_task_mixed folder, committed) resumes that part's starts instead.
 if [ -n "${TASK_MIXED_FROM:-}" ] && [ -f "$TASK_MIXED_FROM/results.json" ]; then cp "$TASK_MIXED_FROM/results.json" "$W/tune_task_mixed/"; fi
 part tune_task_mixed "${T_TASK_MIXED:-400}" python3 experiments/tune_task.py --parts tune1d --tune-estimator mixed --robots ${TASK_ROBOTS:-256} --held-out ${TASK_HELD_OUT:-1024} --points-per-call ${TASK_POINTS:-8} ${TASK_CLIP:+--clip $TASK_CLIP} ${TASK_ARGS:-} --dtype float32 --out "$W/tune_task_mixed"

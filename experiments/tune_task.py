@@ -35,7 +35,8 @@ out; the scores alone for the zeroth-order kind) and one for the objective at
 and the parts may run in separate calls into one --out (tune1d reads the
 sweep's); a run into an --out whose last run had the same
 settings (RESUME_SETTINGS) keeps the sweep's calls and tune1d's starts
-already logged and runs the rest. The CPU-sized 1-D run (2 robots x 1 s, 4
+already logged and runs the rest, and one that differs only in the
+estimator's settings keeps the sweep (SWEEP_SETTINGS) for tune1d. The CPU-sized 1-D run (2 robots x 1 s, 4
 held-out robots, float64; about 35 minutes on a shared 2-core CPU):
 
     .venv/bin/python experiments/tune_task.py --parts sweep,tune1d --duration 1 --robots 2 --held-out 4 --out out/t1
@@ -64,10 +65,13 @@ K = "footsteps.k_feedback"
 W = "mpc.state_weights"
 APEX = "swing.apex_height"
 LEAVES = f"{K},log:{W},log:{APEX}"
-RESUME_SETTINGS = ("task", "duration", "robots", "held_out", "dtype", "window", "clip", "tune_estimator", "sigma_k",
-                   "sweep_points", "sweep_range", "budget", "lr", "resample", "mpc_weights")
-"""The settings that decide the sweep's and tune1d's figures: a rerun into the same --out with all of them
-equal keeps the rows already logged."""
+SWEEP_SETTINGS = ("task", "duration", "robots", "held_out", "dtype", "sweep_points", "sweep_range", "mpc_weights")
+"""The settings that decide the sweep's held-out curve and robot-seconds, all that tune1d reads of it: a run
+into the same --out with these equal keeps the sweep's figures (for tune1d) whatever its estimator."""
+RESUME_SETTINGS = SWEEP_SETTINGS + ("window", "clip", "tune_estimator", "sigma_k", "budget", "lr", "resample")
+"""The settings that decide the sweep's and tune1d's figures (the sweep's training curve is drawn with the
+estimator's pairing and smoothing): a rerun into the same --out with all of them equal keeps the rows
+already logged."""
 
 
 def build_parser():
@@ -581,19 +585,27 @@ def _plot(results, out_dir):
         plt.close(fig)
 
 
-def resumed_log(previous, args):
-    """The rows ``previous`` (an earlier run's results.json) logged by part, if its settings were ``args``'
-    in every one of RESUME_SETTINGS; else ``{}`` (nothing is kept)."""
+def same_settings(previous, args, names):
+    """Whether ``previous`` (an earlier run's results.json) was run with ``args``' value of every setting in
+    ``names``."""
     settings = previous.get("settings")
-    if settings is None or any(settings.get(name) != getattr(args, name) for name in RESUME_SETTINGS):
-        return {}
-    return previous.get("log", {})
+    return settings is not None and all(settings.get(name) == getattr(args, name) for name in names)
 
 
-def without_figures(results):
-    """``results`` less the parts' figures, log and times: those of a run of other settings (e.g. the sweep
-    that tune1d reads) do not describe this one."""
-    return {k: v for k, v in results.items() if k not in ("log", "part_seconds") + PARTS}
+def resumed_log(previous, args):
+    """The rows ``previous`` logged by part, if its settings were ``args``' in every one of RESUME_SETTINGS;
+    else ``{}`` (nothing is kept)."""
+    return previous.get("log", {}) if same_settings(previous, args, RESUME_SETTINGS) else {}
+
+
+def without_figures(results, keep=()):
+    """``results`` less the figures, log and times of the parts not in ``keep``: those of a run of other
+    settings do not describe this one. A kept sweep (same SWEEP_SETTINGS) is marked with the estimator its
+    training curve was drawn with."""
+    out = {k: v for k, v in results.items() if k not in ("log", "part_seconds") + PARTS or k in keep}
+    if "sweep" in out:
+        out["sweep"] = dict(dict(training_estimator=results["settings"]["tune_estimator"]), **out["sweep"])
+    return out
 
 
 def main(argv=None):
@@ -609,12 +621,14 @@ def main(argv=None):
         compilation.enable_persistent_cache(args.cache_dir)
     os.makedirs(args.out, exist_ok=True)
     path = os.path.join(args.out, "results.json")
-    results = json.load(open(path)) if os.path.exists(path) else {}
-    previous = dict(results)
-    results.update(settings=vars(args), device=str(jax.devices()[0]))
+    previous = json.load(open(path)) if os.path.exists(path) else {}
+    done = resumed_log(previous, args)
+    results = dict(previous) if done else without_figures(
+        previous, ("sweep",) if same_settings(previous, args, SWEEP_SETTINGS) else ())
     study = Study(args)
-    results["task"] = dict(name=study.task.name, duration=study.task.duration, window=study.window,
-                           robot_seconds_per_batch=study.robot_seconds)
+    results.update(settings=vars(args), device=str(jax.devices()[0]),
+                   task=dict(name=study.task.name, duration=study.task.duration, window=study.window,
+                             robot_seconds_per_batch=study.robot_seconds))
 
     def logger(part):
         def log(row):
@@ -624,9 +638,6 @@ def main(argv=None):
 
         return log
 
-    done = resumed_log(previous, args)
-    if not done:
-        results = without_figures(results)
     for part in args.parts:
         t0 = time.perf_counter()
         if part == "gradient":

@@ -119,9 +119,28 @@ def test_only_a_run_of_the_same_settings_is_resumed():
 
 
 def test_a_run_of_other_settings_keeps_none_of_the_parts_figures():
-    previous = dict(settings={}, device="cpu", task={}, log={}, part_seconds={}, sweep={}, tune1d=[], many={},
-                    gradient={})
-    assert script.without_figures(previous) == dict(settings={}, device="cpu", task={})
+    previous = dict(settings=dict(tune_estimator="first"), device="cpu", task={}, log={}, part_seconds={},
+                    sweep={}, tune1d=[], many={}, gradient={})
+    assert script.without_figures(previous) == dict(settings=dict(tune_estimator="first"), device="cpu", task={})
+
+
+def test_a_run_of_another_estimator_keeps_the_sweep_alone(tmp_path):
+    """tune1d with the mixed estimator against the sweep of a run with the first-order one: the sweep's
+    figures are kept (marked with the estimator of their training curve), its log and tune1d's are not."""
+    first = script.build_parser().parse_args(["--out", str(tmp_path), "--robots", "4"])
+    mixed = script.build_parser().parse_args(["--out", str(tmp_path), "--robots", "4", "--tune-estimator", "mixed"])
+    sweep = dict(k=[0.0], best_held_out=0.1, robot_seconds=8.0)
+    previous = dict(settings=vars(first), log=dict(sweep=[dict(k=[0.0])], tune1d=[dict(k0=0.0)]), sweep=sweep,
+                    tune1d=[dict(k0=0.0)], part_seconds=dict(sweep=1.0))
+    assert script.same_settings(previous, mixed, script.SWEEP_SETTINGS)
+    assert not script.same_settings(previous, mixed, script.RESUME_SETTINGS)
+    assert script.resumed_log(previous, mixed) == {}
+    kept = script.without_figures(previous, ("sweep",))
+    assert kept["sweep"] == dict(sweep, training_estimator="first") and "tune1d" not in kept and "log" not in kept
+    again = script.without_figures(dict(kept, settings=vars(mixed)), ("sweep",))
+    assert again["sweep"]["training_estimator"] == "first", "the mark names the run that drew the curve"
+    other = script.build_parser().parse_args(["--out", str(tmp_path), "--robots", "8"])
+    assert not script.same_settings(previous, other, script.SWEEP_SETTINGS)
 
 
 def test_the_1d_estimator_clips_the_gradient_of_k_alone():
