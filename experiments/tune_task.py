@@ -391,23 +391,35 @@ def sweep_part(study, log, done=()):
         if row is None:
             points = [study.point(x) for x in ks]
             t0 = time.perf_counter()
-            held, _, fallen = study.held_out(points)
+            held, per_robot, fallen = study.held_out(points)
             held_s = time.perf_counter() - t0
             train, _, train_fallen = study.values([study.train], points)
             row = dict(k=ks.tolist(), held_out=held.tolist(), held_out_fallen=fallen.tolist(),
-                       training=train.tolist(), training_fallen=train_fallen.tolist(), seconds=held_s)
+                       training=train.tolist(), training_fallen=train_fallen.tolist(), seconds=held_s,
+                       held_out_per_robot=np.asarray(per_robot).tolist())
             log(row)
         parts.append(row)
     held = np.concatenate([r["held_out"] for r in parts])
     train = np.concatenate([r["training"] for r in parts])
     best = int(np.argmin(held))
+    per_robot = [x for r in parts for x in r.get("held_out_per_robot", [None] * len(r["k"]))]
     return dict(k=grid.tolist(), held_out=held.tolist(), training=train.tolist(),
+                best_per_robot=per_robot[best],
                 held_out_fallen=[f for r in parts for f in r["held_out_fallen"]],
                 training_fallen=[f for r in parts for f in r["training_fallen"]],
                 best_k=float(grid[best]), best_held_out=float(held[best]),
                 training_best_k=float(grid[int(np.argmin(train))]),
                 robot_seconds=float(len(grid) * len(study.held) * study.robot_seconds),
                 seconds=float(sum(r["seconds"] for r in parts)))
+
+
+def paired_difference(a, b):
+    """The mean of ``a - b`` over robots scored on the same held-out scenarios, with its standard error
+    (``std / sqrt(robots)``): whether one point beats another by more than the held-out set resolves.
+    tune1d reports it for each end against the sweep's best point, whose mean, the least of the grid's,
+    is biased low by the same spread."""
+    d = np.asarray(a, float) - np.asarray(b, float)
+    return dict(mean=float(d.mean()), standard_error=float(np.std(d, ddof=1) / np.sqrt(d.size)))
 
 
 def _masked_adam(study, rates):
@@ -451,10 +463,13 @@ def tune1d_part(study, sweep, log, done=()):
         return rows
     # Both ends of every start in as few calls as the forward program's points allow.
     t0 = time.perf_counter()
-    held, _, fallen = study.held_out([study.point(r[end]) for r in rows for end in ("final_k", "best_train_k")])
+    held, per_robot, fallen = study.held_out([study.point(r[end]) for r in rows for end in ("final_k", "best_train_k")])
+    best = sweep.get("best_per_robot")
     for i, row in enumerate(rows):
         row.update(final_held_out=float(held[2 * i]), final_fallen=int(fallen[2 * i]),
-                   best_train_held_out=float(held[2 * i + 1]), over_sweep_best=float(held[2 * i] / sweep["best_held_out"]))
+                   final_per_robot=np.asarray(per_robot[2 * i]).tolist(),
+                   best_train_held_out=float(held[2 * i + 1]), over_sweep_best=float(held[2 * i] / sweep["best_held_out"]),
+                   minus_sweep_best=None if best is None else paired_difference(per_robot[2 * i], best))
     log(dict(ends=[[r["final_k"], r["best_train_k"]] for r in rows], held_out=held.tolist(),
              seconds=time.perf_counter() - t0))
     return rows

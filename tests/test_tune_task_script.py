@@ -48,7 +48,7 @@ class Stand_in:
             raise Interrupted
         self.calls.append(ks)
         j = np.array([_objective(k) for k in ks])
-        return j, j[:, None], np.zeros(len(ks), int)
+        return j, j[:, None] + np.array([-0.01, 0.01]), np.zeros(len(ks), int)
 
     def held_out(self, points):
         return self.values(self.held, points)
@@ -106,6 +106,24 @@ def test_an_interrupted_tune1d_runs_only_the_starts_it_had_not_logged():
     study = Stand_in(SWEEP)
     assert script.tune1d_part(study, sweep, _logger([]), done=resumed) == resumed
     assert study.calls == [], "a finished run's ends are not scored again"
+
+
+def test_tune1d_compares_each_end_with_the_sweeps_best_robot_by_robot():
+    sweep = script.sweep_part(Stand_in(SWEEP), _logger([]))
+    assert sweep["best_per_robot"] == pytest.approx([_objective(0.0125) - 0.01, _objective(0.0125) + 0.01])
+    rows = script.tune1d_part(Stand_in(SWEEP), sweep, _logger([]))
+    for row in rows:
+        d = np.array(row["final_per_robot"]) - np.array(sweep["best_per_robot"])
+        assert row["minus_sweep_best"]["mean"] == pytest.approx(row["final_held_out"] - sweep["best_held_out"])
+        assert row["minus_sweep_best"]["standard_error"] == pytest.approx(np.std(d, ddof=1) / np.sqrt(2))
+    older = {k: v for k, v in sweep.items() if k != "best_per_robot"}
+    assert script.tune1d_part(Stand_in(SWEEP), older, _logger([]))[0]["minus_sweep_best"] is None
+
+
+def test_the_paired_difference_is_the_mean_difference_and_its_standard_error():
+    a, b = np.array([0.1, 0.8, 0.2, 0.1]), np.array([0.1, 0.1, 0.2, 0.1])
+    d = script.paired_difference(a, b)
+    assert d["mean"] == pytest.approx(0.175) and d["standard_error"] == pytest.approx(0.35 / 2)
 
 
 def test_only_a_run_of_the_same_settings_is_resumed():
