@@ -87,6 +87,14 @@ class Task:
         over 1 s lay within 0.42, while single windows through a fall or a
         contact jump reach 1e2-1e5 and, unclipped, freeze or fling adam;
         experiments/RESULTS.md, eleventh and twelfth sessions).
+      gradient: default estimator kind (:data:`sims.tuning.ESTIMATOR_KINDS`):
+        mixed, because the pathwise estimate does not see the falls, which
+        are what rises with k here: on the 3 s curve at 32 held-out robots it
+        was negative at 16 of 24 evaluations and took every start up the
+        curve (ends 1.3-3.2x the sweep's best), where the mixed one turned
+        two of three starts back to its bottom (1.24x and 1.03x; the third
+        stayed at 0.15); experiments/RESULTS.md, fourteenth and fifteenth
+        sessions.
       resample: tune on a fresh training batch at every evaluation (the
         training seed's next robots; stochastic gradient descent on the
         expected objective) rather than on one fixed batch, whose own optimum
@@ -120,6 +128,7 @@ class Task:
     smoothing: tuple = (("footsteps.k_feedback", 0.01),)
     window: int = 25
     clip: float = 1.0
+    gradient: str = "mixed"
     resample: bool = True
 
     def check(self):
@@ -140,6 +149,9 @@ class Task:
             raise ValueError(f"task {self.name!r}: pushes must be non-negative and end within the rollout")
         if self.friction[0] <= 0 or self.payload[0] < 0:
             raise ValueError(f"task {self.name!r}: friction must be positive and payloads non-negative")
+        if self.gradient not in tuning.ESTIMATOR_KINDS:
+            raise ValueError(f"task {self.name!r}: unknown gradient estimator {self.gradient!r}; choose one of "
+                             f"{', '.join(tuning.ESTIMATOR_KINDS)}")
         try:
             check_state_weights(self.mpc_weights)
         except ValueError as e:

@@ -90,6 +90,7 @@ def test_fill_gives_a_command_line_the_task_defaults_it_left_unset():
         (dict(push_window=(0.5, 2.95)), "end within the rollout"),
         (dict(friction=(0.0, 1.0)), "friction must be positive"),
         (dict(mpc_weights="stiff"), "unknown MPC state weights 'stiff'; choose one of seed, later"),
+        (dict(gradient="second"), "unknown gradient estimator 'second'; choose one of first, zeroth, mixed"),
     ],
 )
 def test_a_bad_task_is_refused(change, message):
@@ -402,6 +403,7 @@ def test_a_task_fills_the_estimator_and_batch_options_left_out(params):
     tune_cli.check(args)
     _, _, estimator, objective_at = tune_cli._objectives(args, params, leaves)
     assert (args.clip, args.resample, float(estimator.clip)) == (task.clip, True, task.clip)
+    assert args.gradient == estimator.kind == task.gradient == "mixed"
     assert objective_at is not None
     args = _args(["--task", TASK, "--duration", str(DURATION), "--robots", "2", "--held-out", "0", "--clip", "3",
                   "--no-resample"])
@@ -523,10 +525,10 @@ def test_the_zeroth_order_and_mixed_estimates_through_the_closed_loop(task, para
 
 
 def test_jaxmpc_tune_task_tunes_on_the_training_batch_and_reports_the_held_out_one(tmp_path):
-    """The pathwise estimator at the task's clip and weights, resampling its training batch; a rerun into
-    the folder with another window is refused. (The mixed estimator through the same program:
-    test_the_zeroth_order_and_mixed_estimates_through_the_closed_loop; a second subprocess run of it cost CI
-    1.5-3 minutes of compilation.)"""
+    """The task's mixed estimator at its clip and weights, resampling its (paired) training batch; a rerun
+    into the folder with another window is refused. (The pathwise estimator alone runs the same program:
+    test_the_estimators_gradient_is_finite_and_the_robots_mean; a second subprocess run cost CI 1.5-3
+    minutes of compilation.)"""
     from test_commands import jaxmpc
 
     env = dict(os.environ, JAXMPC_CACHE="off", PYTHONUNBUFFERED="1")
@@ -539,7 +541,8 @@ def test_jaxmpc_tune_task_tunes_on_the_training_batch_and_reports_the_held_out_o
     figures = json.loads((out / "tune.json").read_text())
     assert figures["task"] == TASK and figures["dtype"] == "float32" and figures["mpc_weights"] == "later"
     assert any(line.split() == ["MPC", "state", "weights", "later"] for line in proc.stdout.splitlines()), proc.stdout
-    assert figures["estimator"] == dict(window=WINDOW, clip=1.0, kind="first") and figures["resample"]
+    assert figures["estimator"] == dict(window=WINDOW, clip=1.0, kind="mixed") and figures["resample"]
+    assert "estimator: mixed" in proc.stdout, proc.stdout
     assert "a fresh training batch at every evaluation" in proc.stdout, proc.stdout
     grads = [e["grad"][K] for e in figures["history"]]
     assert len(grads) == 2 and np.all(np.isfinite(grads))

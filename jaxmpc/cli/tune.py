@@ -98,7 +98,7 @@ def add_arguments(parser):
     parser.add_argument("--gradient", choices=tuple(sim_catalog.GRADIENT_ESTIMATORS), default=None,
                         help="with --task: the gradient estimator, "
                         + "; ".join(f"{k}: {v}" for k, v in sim_catalog.GRADIENT_ESTIMATORS.items())
-                        + " (default first)")
+                        + " (default: the task's)")
     parser.add_argument("--resample", action=argparse.BooleanOptionalAction, default=None,
                         help="with --task: a fresh training batch at every evaluation (the training seed's next "
                         "--robots robots; stochastic gradient descent over scenarios); --no-resample tunes on one "
@@ -233,15 +233,15 @@ def _objectives(args, params, leaves):
     if args.duration is not None:
         task = task.with_duration(args.duration)
     args.duration = task.duration
-    task.fill(args, "clip", "resample", robots="train_robots", seed="train_seed", held_out="held_out_robots")
+    task.fill(args, "clip", "resample", "gradient", robots="train_robots", seed="train_seed",
+              held_out="held_out_robots")
     if args.held_out and args.seed == task.held_out_seed:
         raise ValueError(f"--seed {args.seed} is the held-out batch's seed: choose another training seed")
     window = task.window if args.window is None else args.window
     n_mpc, _ = tuning.mpc_steps(params, task.duration)
     if window and n_mpc % window:
         raise ValueError(f"--window {window} must divide the rollout's {n_mpc} MPC steps (--duration {task.duration:g})")
-    estimator = tuning.Estimator(clip=args.clip, window=window,
-                                 kind=args.gradient or "first").check()
+    estimator = tuning.Estimator(clip=args.clip, window=window, kind=args.gradient).check()
     smoothing = dict(args.smoothing) if args.smoothing else None
     setup = tuning.make_setup(params)
 
