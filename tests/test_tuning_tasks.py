@@ -385,7 +385,7 @@ def test_resample_draws_the_next_robots_of_the_training_seed_at_each_evaluation(
         assert a.shape == c.shape
     task = tuning_tasks.get_task(TASK).with_duration(DURATION)
     expected = tuning_tasks.scenario_batch(task, objective.setup, task.train_seed, 2, leaves, params, jnp.float64,
-                                           first=2)
+                                           first=2, paired=task.gradient != "first")
     for a, b in zip(jax.tree_util.tree_leaves(other.batch), jax.tree_util.tree_leaves(expected)):
         np.testing.assert_array_equal(a, b)
     assert any(not np.array_equal(a, c) for a, c in zip(jax.tree_util.tree_leaves(objective.batch),
