@@ -36,8 +36,11 @@ and the parts may run in separate calls into one --out (tune1d reads the
 sweep's); a run into an --out whose last run had the same
 settings (RESUME_SETTINGS) keeps the sweep's calls and tune1d's starts
 already logged and runs the rest, and one that differs only in the
-estimator's settings keeps the sweep (SWEEP_SETTINGS) for tune1d. The CPU-sized 1-D run (2 robots x 1 s, 4
-held-out robots, float64; about 35 minutes on a shared 2-core CPU):
+estimator's settings keeps the sweep (SWEEP_SETTINGS) for tune1d. tune1d
+reports each end's held-out difference from the sweep's best, robot by
+robot, with its standard error (``paired_difference``). The CPU-sized 1-D
+run (2 robots x 1 s, 4 held-out robots, float64; about 35 minutes on a
+shared 2-core CPU):
 
     .venv/bin/python experiments/tune_task.py --parts sweep,tune1d --duration 1 --robots 2 --held-out 4 --out out/t1
 """
@@ -468,7 +471,8 @@ def tune1d_part(study, sweep, log, done=()):
     for i, row in enumerate(rows):
         row.update(final_held_out=float(held[2 * i]), final_fallen=int(fallen[2 * i]),
                    final_per_robot=np.asarray(per_robot[2 * i]).tolist(),
-                   best_train_held_out=float(held[2 * i + 1]), over_sweep_best=float(held[2 * i] / sweep["best_held_out"]),
+                   best_train_held_out=float(held[2 * i + 1]),
+                   over_sweep_best=float(held[2 * i] / sweep["best_held_out"]),
                    minus_sweep_best=None if best is None else paired_difference(per_robot[2 * i], best))
     log(dict(ends=[[r["final_k"], r["best_train_k"]] for r in rows], held_out=held.tolist(),
              seconds=time.perf_counter() - t0))
