@@ -149,11 +149,9 @@ class Task:
             raise ValueError(f"task {self.name!r}: pushes must be non-negative and end within the rollout")
         if self.friction[0] <= 0 or self.payload[0] < 0:
             raise ValueError(f"task {self.name!r}: friction must be positive and payloads non-negative")
-        if self.gradient not in tuning.ESTIMATOR_KINDS:
-            raise ValueError(f"task {self.name!r}: unknown gradient estimator {self.gradient!r}; choose one of "
-                             f"{', '.join(tuning.ESTIMATOR_KINDS)}")
         try:
             check_state_weights(self.mpc_weights)
+            tuning.Estimator(kind=self.gradient).check()
         except ValueError as e:
             raise ValueError(f"task {self.name!r}: {e}") from None
 

@@ -90,7 +90,7 @@ def test_fill_gives_a_command_line_the_task_defaults_it_left_unset():
         (dict(push_window=(0.5, 2.95)), "end within the rollout"),
         (dict(friction=(0.0, 1.0)), "friction must be positive"),
         (dict(mpc_weights="stiff"), "unknown MPC state weights 'stiff'; choose one of seed, later"),
-        (dict(gradient="second"), "unknown gradient estimator 'second'; choose one of first, zeroth, mixed"),
+        (dict(gradient="second"), "task 'push_recovery': unknown estimator kind 'second'; choose one of first, zeroth, mixed"),
     ],
 )
 def test_a_bad_task_is_refused(change, message):
