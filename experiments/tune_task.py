@@ -245,8 +245,12 @@ class Study:
         from sims import tuning
 
         scores, fallen = [], []
-        for obj in objectives:
+        for i, obj in enumerate(objectives):
+            t0 = time.perf_counter()
             _, aux = tuning.sweep_points(self.forward, obj, points, self.args.points_per_call)
+            # A part stopped at its time limit still tells how far it got (the first batch includes compiling).
+            print(f"  {len(points)} points x {obj.n_robots} robots, batch {i + 1} of {len(objectives)}: "
+                  f"{time.perf_counter() - t0:.1f} s", flush=True)
             scores.append(aux["score"])
             fallen.append(np.sum(aux["fallen"], axis=1))
         scores = np.concatenate(scores, axis=1)
