@@ -148,6 +148,8 @@ class Diagnostics:
         solver's status code of :mod:`jaxmpc.qp.status`, whether its forces
         are the fallback, its iterations).
       wbc_qp_status: the WBC solver's status.
+      wbc_qp_iterations: the WBC's ADMM iterations (0 where the active set
+        from the previous step's solution solved the QP: the fallback did not run).
       safety: whether the safety damping controller is active.
       safety_reasons: its ``wbc.SAFETY_*`` bits.
     """
@@ -163,6 +165,7 @@ class Diagnostics:
     mpc_fallback: jnp.ndarray
     mpc_iterations: jnp.ndarray
     wbc_qp_status: jnp.ndarray
+    wbc_qp_iterations: jnp.ndarray
     safety: jnp.ndarray
     safety_reasons: jnp.ndarray
 
@@ -361,6 +364,7 @@ def control_step(params: Params, state: ControllerState, measurement: Measuremen
         mpc_fallback=state.mpc_fallback,
         mpc_iterations=state.mpc_iterations,
         wbc_qp_status=out.qp_status,
+        wbc_qp_iterations=out.qp_iterations,
         safety=out.safety,
         safety_reasons=out.safety_reasons,
     )

@@ -51,6 +51,9 @@ def test_no_nan_no_fall_no_torque_above_the_limit(walk, params):
     assert not trace.fallen.any()
     assert np.all(trace.tau_peak <= float(params.wbc.torque_limit) + 1e-9)
     assert np.all(trace.safety_steps == 0)
+    # The active set from the previous step's solution solves the WBC's QP: a batched loop runs the ADMM
+    # fallback for every robot at a step where one needs it, so on a nominal walk it should not run.
+    assert not np.any(trace.diagnostics.wbc_qp_iterations > 0)
 
 
 def test_trots_in_place_for_five_seconds(walk, params):

@@ -73,6 +73,7 @@ def synthetic_diagnostics(trace):
         mpc_fallback=zeros.astype(bool),
         mpc_iterations=rng.integers(5, 60, (n, T)).astype(float),
         wbc_qp_status=zeros,
+        wbc_qp_iterations=zeros,
         safety=zeros.astype(bool),
         safety_reasons=zeros,
     )
