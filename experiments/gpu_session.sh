@@ -11,6 +11,7 @@
 #                    cmeel.prefix tree holding only the libraries pinocchio's module loads
 #     PARTS="rollout qp rbd walk_report tune" bash experiments/gpu_session.sh
 #     PARTS="sweep robustness" bash experiments/gpu_session.sh
+#     PARTS="task_width" bash experiments/gpu_session.sh    (the task's loop at three widths: what a call costs)
 #     PARTS="tune_task" bash experiments/gpu_session.sh     (issue 21's 1-D result at full size; TASK_FROM=DIR
 #                                                           resumes an earlier call's, committed under DIR)
 #     PARTS="tune_task_mixed" bash experiments/gpu_session.sh   (the same with the mixed estimator, on the sweep
@@ -29,7 +30,7 @@ if [ -f .whl/pin.tar.xz ]; then
     export PYTHONPATH=$PYTHONPATH:/tmp/peers/cmeel.prefix/lib/python3.12/site-packages
 fi
 OUT=${OUT:-out/gpu}
-PARTS=${PARTS:-rollout qp rbd walk_report tune sweep robustness tune_task tune_task_mixed tune_task_many}
+PARTS=${PARTS:-rollout qp rbd walk_report tune sweep robustness task_width tune_task tune_task_mixed tune_task_many}
 W=${W:-/tmp/gpu_results}  # W=$OUT/... brings the parts' files back even from a call stopped at its limit
 mkdir -p "$W" "$OUT"
 { nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv
@@ -53,6 +54,12 @@ part qp "${T_QP:-110}" python3 -m jaxmpc.cli bench qp ${QP_ARGS:---cpu-problems 
 part rbd "${T_RBD:-60}" python3 experiments/bench_rbd.py --device gpu --robots solo12,go2 --min-time 0.3 --json "$W/rbd.json"
 part walk_report "${T_WALK:-80}" python3 experiments/walk_report.py --random 64 --duration 10 --out "$W/walk_report.json"
 part tune "${T_TUNE:-110}" python3 experiments/tune_k.py --parts cost --robots ${TUNE_ROBOTS:-512} --duration 1.0 --dtype float32 --out "$W/tune"
+# How the task's loop scales with width: the sweep's forward program at 128, 1024 and 4096 robots a call over
+# 0.5 s (each width compiled apart; its line per call gives the seconds). On 2026-12-22 (H100, float32) a
+# call of 4 points x 128 robots x 3 s took 244 s (81 ms a control step; compiling 41.5 s more): the batch's
+# MPC solves run in lockstep to its slowest robot's ADMM iterations, so a call costs about the same at any
+# width until the GPU is full, and a row of tune_task's defaults below (five calls) outlasts its part.
+part task_width "${T_WIDTH:-420}" bash -c 'for p in ${WIDTH_POINTS:-1 8 32}; do python3 experiments/tune_task.py --parts sweep --duration 0.5 --robots 128 --held-out 128 --sweep-points $p --points-per-call $p --dtype float32 --out "$0/task_width_$p"; done' "$W"
 # tune_task resumes from TASK_FROM (a folder of an earlier call's results.json, committed) when set: the
 # sweep's calls and tune1d's starts logged there with the same settings are not run again.
 if [ -n "${TASK_FROM:-}" ] && [ -f "$TASK_FROM/results.json" ]; then mkdir -p "$W/tune_task" && cp "$TASK_FROM/results.json" "$W/tune_task/"; fi
