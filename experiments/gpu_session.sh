@@ -11,13 +11,15 @@
 #                    cmeel.prefix tree holding only the libraries pinocchio's module loads
 #     PARTS="rollout qp rbd walk_report tune" bash experiments/gpu_session.sh
 #     PARTS="sweep robustness" bash experiments/gpu_session.sh
-#     PARTS="task_width" bash experiments/gpu_session.sh    (the task's loop at three widths: what a call costs)
+#     PARTS="task_width" bash experiments/gpu_session.sh    (the task's loop at two widths and two MPC budgets)
 #     PARTS="tune_task" bash experiments/gpu_session.sh     (issue 21's 1-D result at full size; TASK_FROM=DIR
 #                                                           resumes an earlier call's, committed under DIR)
 #     PARTS="tune_task_mixed" bash experiments/gpu_session.sh   (the same with the mixed estimator, on the sweep
 #                                                               of tune_task: this call's or TASK_SWEEP's)
 #     PARTS="tune_task_many" bash experiments/gpu_session.sh    (issue 21's many-leaf result: gradient against
 #                                                               evosax at equal robot-seconds)
+# TASK_MAX_ITER=1000 runs the task's parts with the MPC's ADMM capped at 1000 iterations (--mpc-max-iter; on
+# the CPU it moved the held-out score by -1.1 % +- 1.0 % on 32 robots, RESULTS.md 2026-12-22).
 # The brax environment's parts are not here: brax's dependencies (flax, orbax and tensorstore) are
 # more than a call may carry beside the rest.
 # Each part has its own time limit (T_<PART> seconds) and writes as it goes; everything ends up in
@@ -54,16 +56,17 @@ part qp "${T_QP:-110}" python3 -m jaxmpc.cli bench qp ${QP_ARGS:---cpu-problems 
 part rbd "${T_RBD:-60}" python3 experiments/bench_rbd.py --device gpu --robots solo12,go2 --min-time 0.3 --json "$W/rbd.json"
 part walk_report "${T_WALK:-80}" python3 experiments/walk_report.py --random 64 --duration 10 --out "$W/walk_report.json"
 part tune "${T_TUNE:-110}" python3 experiments/tune_k.py --parts cost --robots ${TUNE_ROBOTS:-512} --duration 1.0 --dtype float32 --out "$W/tune"
-# How the task's loop scales with width: the sweep's forward program at 128, 1024 and 4096 robots a call over
-# 0.5 s (each width compiled apart; its line per call gives the seconds). On 2026-12-22 (H100, float32) a
-# call of 4 points x 128 robots x 3 s took 244 s (81 ms a control step; compiling 41.5 s more): the batch's
-# MPC solves run in lockstep to its slowest robot's ADMM iterations, so a call costs about the same at any
-# width until the GPU is full, and a row of tune_task's defaults below (five calls) outlasts its part.
-part task_width "${T_WIDTH:-420}" bash -c 'for p in ${WIDTH_POINTS:-1 8 32}; do python3 experiments/tune_task.py --parts sweep --duration 0.5 --robots 128 --held-out 128 --sweep-points $p --points-per-call $p --dtype float32 --out "$0/task_width_$p"; done' "$W"
+# How the task's loop scales with width and with the MPC's iteration budget: the sweep's forward program at
+# 128 and 4096 robots a call over 0.5 s, at max_iter 4000 (the default) and 1000 (each compiled apart; its line
+# per call gives the seconds). On 2026-12-22 (H100, float32) a call of 4 points x 128 robots x 3 s took 244 s
+# (81 ms a control step; compiling 41.5 s more): the batch's MPC solves run in lockstep to its slowest robot's
+# ADMM iterations (RESULTS.md), so a call should cost about the same at any width until the GPU is full, and
+# about max_iter times an iteration's latency; a row of tune_task's defaults below (five calls) outlasts its part.
+part task_width "${T_WIDTH:-560}" bash -c 'for m in ${WIDTH_MAX_ITER:-4000 1000}; do for p in ${WIDTH_POINTS:-1 32}; do python3 experiments/tune_task.py --parts sweep --duration 0.5 --robots 128 --held-out 128 --sweep-points $p --points-per-call $p --mpc-max-iter $m --dtype float32 --out "$0/task_width_${m}_$p"; done; done' "$W"
 # tune_task resumes from TASK_FROM (a folder of an earlier call's results.json, committed) when set: the
 # sweep's calls and tune1d's starts logged there with the same settings are not run again.
 if [ -n "${TASK_FROM:-}" ] && [ -f "$TASK_FROM/results.json" ]; then mkdir -p "$W/tune_task" && cp "$TASK_FROM/results.json" "$W/tune_task/"; fi
-part tune_task "${T_TASK:-500}" python3 experiments/tune_task.py --parts sweep,tune1d --estimators truncated --robots ${TASK_ROBOTS:-256} --held-out ${TASK_HELD_OUT:-1024} --points-per-call ${TASK_POINTS:-8} ${TASK_CLIP:+--clip $TASK_CLIP} ${TASK_ARGS:-} --dtype float32 --out "$W/tune_task"
+part tune_task "${T_TASK:-500}" python3 experiments/tune_task.py --parts sweep,tune1d --estimators truncated --robots ${TASK_ROBOTS:-256} --held-out ${TASK_HELD_OUT:-1024} --points-per-call ${TASK_POINTS:-8} ${TASK_CLIP:+--clip $TASK_CLIP} ${TASK_MAX_ITER:+--mpc-max-iter $TASK_MAX_ITER} ${TASK_ARGS:-} --dtype float32 --out "$W/tune_task"
 # The mixed estimator's 1-D runs against the same sweep (copied whole: tune1d keeps the sweep of a run that
 # differs from it in the estimator's settings alone, and reads its budget and best):
 # this call's tune_task part, else TASK_SWEEP (default experiments/results/tune_task_gpu/results.json, an
@@ -74,10 +77,10 @@ SWEEP_FROM="$W/tune_task/results.json"
 [ -f "$SWEEP_FROM" ] && cp "$SWEEP_FROM" "$W/tune_task_mixed/results.json"
 # TASK_MIXED_FROM (an earlier call's tune_task_mixed folder, committed) resumes that part's starts instead.
 if [ -n "${TASK_MIXED_FROM:-}" ] && [ -f "$TASK_MIXED_FROM/results.json" ]; then cp "$TASK_MIXED_FROM/results.json" "$W/tune_task_mixed/"; fi
-part tune_task_mixed "${T_TASK_MIXED:-400}" python3 experiments/tune_task.py --parts tune1d --tune-estimator mixed --robots ${TASK_ROBOTS:-256} --held-out ${TASK_HELD_OUT:-1024} --points-per-call ${TASK_POINTS:-8} ${TASK_CLIP:+--clip $TASK_CLIP} ${TASK_ARGS:-} --dtype float32 --out "$W/tune_task_mixed"
+part tune_task_mixed "${T_TASK_MIXED:-400}" python3 experiments/tune_task.py --parts tune1d --tune-estimator mixed --robots ${TASK_ROBOTS:-256} --held-out ${TASK_HELD_OUT:-1024} --points-per-call ${TASK_POINTS:-8} ${TASK_CLIP:+--clip $TASK_CLIP} ${TASK_MAX_ITER:+--mpc-max-iter $TASK_MAX_ITER} ${TASK_ARGS:-} --dtype float32 --out "$W/tune_task_mixed"
 # Many leaves at the same sizes: 24 gradient evaluations of 256 robots, and CMA-ES given as many
 # robot-seconds in generations of 16 members scored on 64 robots each (6 generations).
-part tune_task_many "${T_TASK_MANY:-500}" python3 experiments/tune_task.py --parts many --robots ${TASK_ROBOTS:-256} --held-out ${TASK_HELD_OUT:-1024} --points-per-call ${TASK_POINTS:-8} ${TASK_CLIP:+--clip $TASK_CLIP} --many-steps ${MANY_STEPS:-23} --es-population ${ES_POPULATION:-16} --es-robots ${ES_ROBOTS:-64} ${MANY_ARGS:-} --dtype float32 --out "$W/tune_task_many"
+part tune_task_many "${T_TASK_MANY:-500}" python3 experiments/tune_task.py --parts many --robots ${TASK_ROBOTS:-256} --held-out ${TASK_HELD_OUT:-1024} --points-per-call ${TASK_POINTS:-8} ${TASK_CLIP:+--clip $TASK_CLIP} ${TASK_MAX_ITER:+--mpc-max-iter $TASK_MAX_ITER} --many-steps ${MANY_STEPS:-23} --es-population ${ES_POPULATION:-16} --es-robots ${ES_ROBOTS:-64} ${MANY_ARGS:-} --dtype float32 --out "$W/tune_task_many"
 part sweep "${T_SWEEP:-270}" python3 experiments/sweep_k.py --chunk ${SWEEP_CHUNK:-4096} --out "$W/sweep_k" --json "$W/sweep_k.json" --no-progress
 part robustness "${T_ROBUST:-270}" python3 experiments/robustness.py --seeds ${ROBUST_SEEDS:-128} --chunk ${ROBUST_CHUNK:-4096} --out "$W/robustness" --json "$W/robustness.json" --no-progress
 tar czf "$OUT/results.tgz" -C "$W" .

@@ -68,7 +68,8 @@ K = "footsteps.k_feedback"
 W = "mpc.state_weights"
 APEX = "swing.apex_height"
 LEAVES = f"{K},log:{W},log:{APEX}"
-SWEEP_SETTINGS = ("task", "duration", "robots", "held_out", "dtype", "sweep_points", "sweep_range", "mpc_weights")
+SWEEP_SETTINGS = ("task", "duration", "robots", "held_out", "dtype", "sweep_points", "sweep_range", "mpc_weights",
+                  "mpc_max_iter")
 """The settings that decide the sweep's held-out curve and robot-seconds, all that tune1d reads of it: a run
 into the same --out with these equal keeps the sweep's figures (for tune1d) whatever its estimator."""
 RESUME_SETTINGS = SWEEP_SETTINGS + ("window", "clip", "tune_estimator", "sigma_k", "budget", "lr", "resample")
@@ -88,6 +89,9 @@ def build_parser():
     p.add_argument("--dtype", choices=("float32", "float64"), default="float64", help="dtype (default float64)")
     p.add_argument("--mpc-weights", choices=tuple(STATE_WEIGHT_SETS), default=None,
                    help="MPC state weights of the 1-D parts' points and of the gradient part (default: the task's)")
+    p.add_argument("--mpc-max-iter", type=argtypes.multiple(25), default=None,
+                   help="the MPC's ADMM iteration budget, a multiple of 25 (jaxmpc.params.MPCParams.max_iter; "
+                        "default 4000, the original's): a batch's loop waits for its slowest solve")
     p.add_argument("--window", type=int, default=None, help="estimator window [MPC steps] (default: the task's)")
     p.add_argument("--clip", type=argtypes.positive_or_inf, default=None,
                    help="estimator clip norm, inf for none (default: the task's)")
@@ -157,6 +161,8 @@ class Study:
         self.args = args
         self.dtype = jnp.float64 if args.dtype == "float64" else jnp.float32
         self.params = default_params(self.dtype)
+        if args.mpc_max_iter is not None:
+            self.params = self.params.replace(mpc=self.params.mpc.replace(max_iter=args.mpc_max_iter))
         task = tuning_tasks.get_task(args.task)
         self.task = task if args.duration is None else task.with_duration(args.duration)
         self.window = self.task.window if args.window is None else args.window

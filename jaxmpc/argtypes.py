@@ -12,6 +12,7 @@ Public names:
   positive_or_inf       ``positive(float, infinite=True)``: a bound that ``inf`` lifts.
   at_least(kind, low)   a finite number >= low.
   even(low)             an even integer >= low (a batch of antithetic pairs).
+  multiple(step)        a positive integer multiple of step (an iteration budget).
   positive_ints         comma-separated integers >= 1, as a list.
   names(allowed)        comma-separated names from ``allowed``, as a list.
   choice(names, what)   one name from ``names``.
@@ -41,6 +42,7 @@ __all__ = [
     "positive_or_inf",
     "at_least",
     "even",
+    "multiple",
     "positive_ints",
     "names",
     "choice",
@@ -120,6 +122,23 @@ def even(low):
         return value
 
     parse.__name__ = f"even_at_least_{low}"
+    return parse
+
+
+def multiple(step):
+    """The type of a positive integer multiple of ``step`` (an ADMM iteration budget, a multiple of its
+    ``check_every``)."""
+
+    def parse(text):
+        try:
+            value = int(text)
+        except ValueError:
+            _fail(f"must be a positive multiple of {step}, got {text!r}")
+        if value < step or value % step:
+            _fail(f"must be a positive multiple of {step}, got {text!r}")
+        return value
+
+    parse.__name__ = f"multiple_of_{step}"
     return parse
 
 

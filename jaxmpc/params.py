@@ -180,6 +180,13 @@ class MPCParams:
         stiffness falls from 18 N/m (the optimum, four feet in stance) to
         5 N/m, so that even a robot whose heavier mass the MPC knows sinks
         by 8 mm/s.
+      max_iter: ADMM iteration budget of the controller's MPC solve (static,
+        a multiple of the solver's ``check_every``, 25), OSQP's default 4000 as
+        in the original. A batch's solves run until its slowest member stops,
+        so a GPU's loop costs about this budget times an iteration's latency
+        where a few robots of the batch need it (experiments/RESULTS.md,
+        2026-12-22: 1000 moved the push-recovery task's held-out score by
+        -1.1 % +- 1.0 % on 32 robots, the same ones fallen).
     """
 
     state_weights: jnp.ndarray = dataclasses.field(default_factory=lambda: jnp.asarray(default_state_weights()))
@@ -187,6 +194,7 @@ class MPCParams:
     mu: jnp.ndarray = 0.9
     f_max: jnp.ndarray = 25.0
     eps: float = static_field(1e-5)
+    max_iter: int = static_field(4000)
 
 
 @pytree_dataclass

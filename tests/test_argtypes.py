@@ -33,6 +33,13 @@ def test_even():
             argtypes.even(low)(bad)
 
 
+def test_multiple():
+    assert argtypes.multiple(25)("1000") == 1000 and argtypes.multiple(25)("25") == 25
+    for bad in ("0", "-25", "30", "1000.0", "x"):
+        with pytest.raises(argparse.ArgumentTypeError, match="must be a positive multiple of 25"):
+            argtypes.multiple(25)(bad)
+
+
 def test_positive_ints():
     assert argtypes.positive_ints("1, 16,256") == [1, 16, 256]
     for bad in ("", "0,4", "a", "1,-1"):

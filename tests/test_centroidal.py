@@ -678,3 +678,23 @@ def test_the_model_s_gravity_reaches_the_footstep_plan_and_the_mpc():
         p = params.replace(model=rbd.build_model(dtype=jnp.float64, gravity=g))
         forces = np.asarray(step(p))
         np.testing.assert_allclose(forces[:, 2].sum(), float(params.robot.mass) * g, rtol=2e-3)
+
+
+def test_the_mpc_s_iteration_budget_reaches_its_solve():
+    """``MPCParams.max_iter`` caps the controller's ADMM: a cold start that takes more than 25 iterations
+    at the default budget stops at 25 with it."""
+    from jaxmpc import controller, qp
+    from jaxmpc.params import default_params
+    from sims import closed_loop
+
+    params = default_params(jnp.float64)
+    meas = closed_loop.measure(closed_loop.make_setup(params).data)
+
+    def solve(p):
+        state = controller.mpc_update(p, controller.init_state(p, meas), meas, jnp.array([0.3, 0.0, 0.0]))
+        return int(state.mpc_iterations), int(state.mpc_status)
+
+    default, _ = solve(params)
+    capped, status = solve(params.replace(mpc=params.mpc.replace(max_iter=25)))
+    assert default > 25 and capped == 25, (default, capped)
+    assert status != qp.status.SOLVED

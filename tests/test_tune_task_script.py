@@ -136,6 +136,27 @@ def test_only_a_run_of_the_same_settings_is_resumed():
     assert script.resumed_log(previous, other) == previous["log"]
 
 
+def test_the_mpc_iteration_budget_reaches_the_study_and_decides_the_sweep():
+    from sims import tuning_tasks
+
+    def parsed(*extra):
+        args = script.build_parser().parse_args(["--out", "x", "--robots", "2", "--held-out", "2", "--duration",
+                                                 "1", "--dtype", "float32", *extra])
+        tuning_tasks.get_task(args.task).fill(args, "clip", "resample", "mpc_weights")
+        return args
+
+    args = parsed("--mpc-max-iter", "1000")
+    study = script.Study(args)
+    assert study.params.mpc.max_iter == 1000
+    assert study.held[0].params.mpc.max_iter == 1000 and study.train.params.mpc.max_iter == 1000
+    default = parsed()
+    assert script.Study(default).params.mpc.max_iter == 4000
+    assert not script.same_settings(dict(settings=vars(default)), args, script.SWEEP_SETTINGS)
+    for bad in ("30", "0"):
+        with pytest.raises(SystemExit):
+            script.build_parser().parse_args(["--out", "x", "--mpc-max-iter", bad])
+
+
 def test_a_run_of_other_settings_keeps_none_of_the_parts_figures():
     previous = dict(settings=dict(tune_estimator="first"), device="cpu", task={}, log={}, part_seconds={},
                     sweep={}, tune1d=[], many={}, gradient={})
