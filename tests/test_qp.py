@@ -300,6 +300,27 @@ def test_solved_inaccurate_at_max_iter():
     assert not _termination_checks(P, q, A, l, u, x, y, z, 1e-6)
 
 
+@pytest.mark.parametrize("seed", [0, 5, 6])
+def test_a_stalled_float32_solve_stops_at_its_rounding_floor(seed):
+    """In float32, tolerances of 1e-6 lie below what the iterate can reach on these problems: OSQP's rule
+    runs to max_iter; ``stall_checks`` stops as SOLVED_INACCURATE within a quarter of the budget, as close
+    to the float64 solution as the full budget's iterate within a few units of rounding. In float64 the same rule does not
+    fire: the result is the default's, bit for bit."""
+    P, q, A, l, u = problems.feasible(np.random.default_rng(seed), 20, 30, 5)
+    exact = qp.solve(P, q, A, l, u, eps_abs=1e-12, eps_rel=1e-12, max_iter=20000)
+    assert int(exact.status) == qp.SOLVED
+    f32 = [jnp.asarray(v, jnp.float32) for v in (P, q, A, l, u)]
+    full = qp.solve(*f32, eps_abs=1e-6, eps_rel=1e-6)
+    stalled = qp.solve(*f32, eps_abs=1e-6, eps_rel=1e-6, stall_checks=8)
+    assert int(full.iterations) == 4000 and int(stalled.status) == qp.SOLVED_INACCURATE
+    assert int(stalled.iterations) <= 1000
+    error = lambda r: np.abs(np.asarray(r.x, np.float64) - np.asarray(exact.x)).max()
+    assert error(stalled) <= 3 * error(full), (error(stalled), error(full))
+    default, ruled = (qp.solve(P, q, A, l, u, eps_abs=1e-6, eps_rel=1e-6, stall_checks=c) for c in (0, 8))
+    assert int(ruled.status) == qp.SOLVED and int(ruled.iterations) == int(default.iterations)
+    np.testing.assert_array_equal(ruled.x, default.x)
+
+
 def test_input_checks():
     P, q, A = np.eye(3), np.zeros(3), np.ones((2, 3))
     with pytest.raises(ValueError, match="q must have shape"):
@@ -322,6 +343,9 @@ def test_input_checks():
         qp.solve(P, q, A, kkt="lu")
     with pytest.raises(ValueError, match="banded"):
         qp.solve(P, q, A, kkt="banded")
+    for bad in (-1, 2.5, True):
+        with pytest.raises(ValueError, match="stall_checks"):
+            qp.solve(P, q, A, stall_checks=bad)
     for bad in (1, -4, 2.5, True):
         with pytest.raises(ValueError, match="compaction"):
             qp.solve(P, q, A, compaction=bad)

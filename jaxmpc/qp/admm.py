@@ -59,7 +59,13 @@ residuals) if that changes it by more than ``adaptive_rho_tolerance``, and
 When ``max_iter`` is reached without a termination, the last check's
 iterate is tested again with ``eps_abs`` and ``eps_rel`` ten times larger
 (OSQP 1.x's rule, ``INACCURATE_SCALE``); if it passes, the status is
-SOLVED_INACCURATE, else MAX_ITER.
+SOLVED_INACCURATE, else MAX_ITER. With ``stall_checks`` (0: off, as OSQP)
+a solve also stops as SOLVED_INACCURATE at a check that passes that looser
+test when its worst ratio of residual to tolerance (primal, dual and, with
+``check_dualgap``, the gap) has not fallen below ``STALL_PROGRESS`` times its
+value at the last check that did, over ``stall_checks`` checks: the
+iterate's rounding floor, which in float32 can lie above the tolerances of
+an ill-conditioned problem (the MPC's 1e-5 force weight).
 
 Batching. A member that has stopped is frozen (its state is not updated), so
 no member's result depends on the others. Under ``vmap`` the loop has its
@@ -101,6 +107,7 @@ __all__ = [
     "RHO_TOL",
     "DIVISION_TOL",
     "INACCURATE_SCALE",
+    "STALL_PROGRESS",
     "MIN_TIER",
     "TIER_AXIS",
 ]
@@ -115,6 +122,10 @@ have a larger norm (OSQP's ``OSQP_DIVISION_TOL``)."""
 INACCURATE_SCALE = 10.0
 """Factor on ``eps_abs`` and ``eps_rel`` of the SOLVED_INACCURATE test at
 ``max_iter`` (OSQP's)."""
+
+STALL_PROGRESS = 0.5
+"""Factor by which the worst residual-to-tolerance ratio must fall within
+``stall_checks`` checks for a solve to count as still converging."""
 
 MIN_TIER = 2
 """Smallest buffer of the batch-aware loop."""
@@ -214,6 +225,8 @@ class _State:
     dual_res: jnp.ndarray
     dual_gap: jnp.ndarray
     near: jnp.ndarray
+    anchor: jnp.ndarray
+    since: jnp.ndarray
 
 
 def _norm(v):
@@ -381,6 +394,13 @@ class _Solver:
         near = (res["prim"] <= loose * res["prim_tol"]) & (res["dual"] <= loose * res["dual_tol"])
         if cfg.check_dualgap:
             near = near & (jnp.abs(res["gap"]) <= loose * res["gap_tol"])
+        ratio = jnp.maximum(res["prim"] / res["prim_tol"], res["dual"] / res["dual_tol"])
+        if cfg.check_dualgap:
+            ratio = jnp.maximum(ratio, jnp.abs(res["gap"]) / res["gap_tol"])
+        progress = ratio < STALL_PROGRESS * st.anchor
+        anchor = jnp.where(progress, ratio, st.anchor)
+        since = jnp.where(progress, 0, st.since + 1).astype(jnp.int32)
+        stalled = near & (since >= cfg.stall_checks) if cfg.stall_checks else False
         dx, dy = (x - st.x) / k, (y - st.y) / k
         pinf = ~prim_ok & self.primal_infeasible(dy)
         dinf = ~dual_ok & self.dual_infeasible(dx, (px - st.Px) / k, (ax - st.Ax) / k)
@@ -391,7 +411,12 @@ class _Solver:
             jnp.where(
                 prim_ok & dual_ok & gap_ok,
                 status.SOLVED,
-                jnp.where(pinf, status.PRIMAL_INFEASIBLE, jnp.where(dinf, status.DUAL_INFEASIBLE, status.UNSOLVED)),
+                jnp.where(
+                    pinf,
+                    status.PRIMAL_INFEASIBLE,
+                    jnp.where(dinf, status.DUAL_INFEASIBLE,
+                              jnp.where(stalled, status.SOLVED_INACCURATE, status.UNSOLVED)),
+                ),
             ),
         ).astype(jnp.int32)
         new = st.replace(
@@ -408,6 +433,8 @@ class _Solver:
             dual_res=res["dual"],
             dual_gap=res["gap"],
             near=near,
+            anchor=anchor,
+            since=since,
         )
         if cfg.adaptive_rho:
             new = self.adapt(new, res["aty"], iterations)
@@ -606,6 +633,8 @@ def solve_core(P, q, A, l, u, settings, backend, x0, y0, bad, workspace=None, ax
         dual_res=zero,
         dual_gap=zero,
         near=jnp.zeros((), bool),
+        anchor=jnp.asarray(jnp.inf, dtype),
+        since=jnp.zeros((), jnp.int32),
     )
     st = solver.run(st)
     stopped = jnp.where(st.near, status.SOLVED_INACCURATE, status.MAX_ITER)

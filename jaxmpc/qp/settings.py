@@ -60,6 +60,15 @@ class Settings:
     Attributes:
       max_iter: iteration budget, a multiple of ``check_every``.
       check_every: iterations between termination checks.
+      stall_checks: stop with SOLVED_INACCURATE once the iterate passes the
+        SOLVED_INACCURATE test (tolerances ``INACCURATE_SCALE`` times larger)
+        and its worst residual-to-tolerance ratio has not halved over this
+        many checks: the iterate has reached the floor the dtype's rounding
+        leaves. 0 (the default, as OSQP): never; the solve runs to a
+        solution or ``max_iter``. In float32 the MPC's QPs with the seed's
+        1e-5 tolerances stop improving after some 500 iterations on the
+        hardest 1 % of them yet run to 4000, which the same problems in
+        float64 solve in 200 (experiments/RESULTS.md, 2026-12-22).
       scaling: Ruiz equilibration passes (0: none).
       adaptive_rho: adapt rho from the residual ratio.
       adaptive_rho_interval: iterations between rho updates, a multiple of
@@ -105,6 +114,7 @@ class Settings:
     delta: jnp.ndarray = 1e-6
     max_iter: int = static_field(4000)
     check_every: int = static_field(25)
+    stall_checks: int = static_field(0)
     scaling: int = static_field(10)
     adaptive_rho: bool = static_field(True)
     adaptive_rho_interval: int = static_field(50)
@@ -157,7 +167,7 @@ def _check_static(s):
     positive_int("max_iter")
     positive_int("check_every")
     positive_int("adaptive_rho_interval")
-    for name in ("scaling", "polish_refine_iter", "diff_refine_iter"):
+    for name in ("scaling", "polish_refine_iter", "diff_refine_iter", "stall_checks"):
         v = getattr(s, name)
         if not isinstance(v, int) or isinstance(v, bool) or v < 0:
             raise ValueError(f"setting {name}={v!r} is not allowed: it must be an integer >= 0")
