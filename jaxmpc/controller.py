@@ -252,7 +252,8 @@ def mpc_update(params: Params, state: ControllerState, measurement: Measurement,
 
     Returns:
       The state with new forces, footholds, prediction and warm start; the
-      MPC's QP is solved to ``params.mpc.eps`` in at most ``params.mpc.max_iter`` iterations.
+      MPC's QP is solved to ``params.mpc.eps`` in at most ``params.mpc.max_iter`` iterations, or
+      stops at its rounding floor (``params.mpc.stall_checks``).
     """
     timing = params.timing
     q, v = jnp.asarray(measurement.q), jnp.asarray(measurement.v)
@@ -286,7 +287,8 @@ def mpc_update(params: Params, state: ControllerState, measurement: Measurement,
         rotation=iface.oMl.rotation,
         gravity=_gravity(params),
     )
-    settings = qp.Settings(eps_abs=params.mpc.eps, eps_rel=params.mpc.eps, max_iter=params.mpc.max_iter)
+    settings = qp.Settings(eps_abs=params.mpc.eps, eps_rel=params.mpc.eps, max_iter=params.mpc.max_iter,
+                           stall_checks=params.mpc.stall_checks)
     result = centroidal.solve(problem, params.mpc, state.solution, settings=settings)
     next_local = footsteps.next_footholds(plan, iface.feet_local)
     return state.replace(

@@ -187,6 +187,15 @@ class MPCParams:
         where a few robots of the batch need it (experiments/RESULTS.md,
         2026-12-22: 1000 moved the push-recovery task's held-out score by
         -1.1 % +- 1.0 % on 32 robots, the same ones fallen).
+      stall_checks: checks (of 25 iterations) without the ADMM's worst
+        residual ratio halving after which a solve within ten times its
+        tolerances stops as SOLVED_INACCURATE (static; ``qp.Settings``; 0:
+        OSQP's rule, run to ``max_iter``). In float32 the seed's 1e-5
+        tolerances lie below the rounding floor of the QP's hardest 1 %
+        (the 1e-5 force weight makes it ill-conditioned): they ran to 4000
+        iterations, getting no closer to the float64 optimum after some 500,
+        which 8 checks stop at 750 at most; float64 solves rarely stall
+        (experiments/RESULTS.md, 2026-12-22).
     """
 
     state_weights: jnp.ndarray = dataclasses.field(default_factory=lambda: jnp.asarray(default_state_weights()))
@@ -195,6 +204,7 @@ class MPCParams:
     f_max: jnp.ndarray = 25.0
     eps: float = static_field(1e-5)
     max_iter: int = static_field(4000)
+    stall_checks: int = static_field(8)
 
 
 @pytree_dataclass

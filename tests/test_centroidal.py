@@ -698,3 +698,25 @@ def test_the_mpc_s_iteration_budget_reaches_its_solve():
     capped, status = solve(params.replace(mpc=params.mpc.replace(max_iter=25)))
     assert default > 25 and capped == 25, (default, capped)
     assert status != qp.status.SOLVED
+
+
+def test_the_mpc_s_stall_rule_reaches_its_solve(monkeypatch):
+    """``MPCParams.stall_checks`` (default 8) is the controller's MPC solve's ``qp.Settings.stall_checks``
+    (its effect is tested on float32 problems in tests/test_qp.py)."""
+    from jaxmpc import controller
+    from jaxmpc.params import default_params
+    from sims import closed_loop
+
+    params = default_params(jnp.float64)
+    meas = closed_loop.measure(closed_loop.make_setup(params).data)
+    seen = []
+    solve = C.solve
+
+    def recording(*args, settings=None, **kwargs):
+        seen.append((settings.stall_checks, settings.max_iter))
+        return solve(*args, settings=settings, **kwargs)
+
+    monkeypatch.setattr(C, "solve", recording)
+    for p in (params, params.replace(mpc=params.mpc.replace(stall_checks=0, max_iter=1000))):
+        controller.mpc_update(p, controller.init_state(p, meas), meas, jnp.array([0.3, 0.0, 0.0]))
+    assert seen == [(8, 4000), (0, 1000)]
