@@ -11,7 +11,7 @@
 #                    cmeel.prefix tree holding only the libraries pinocchio's module loads
 #     PARTS="rollout qp rbd walk_report tune" bash experiments/gpu_session.sh
 #     PARTS="sweep robustness" bash experiments/gpu_session.sh
-#     PARTS="task_width" bash experiments/gpu_session.sh    (the task's loop at two widths and two MPC budgets)
+#     PARTS="task_width" bash experiments/gpu_session.sh    (the task's loop at two widths, MPC stall rule on/off)
 #     PARTS="tune_task" bash experiments/gpu_session.sh     (issue 21's 1-D result at full size; TASK_FROM=DIR
 #                                                           resumes an earlier call's, committed under DIR)
 #     PARTS="tune_task_mixed" bash experiments/gpu_session.sh   (the same with the mixed estimator, on the sweep
@@ -56,13 +56,14 @@ part qp "${T_QP:-110}" python3 -m jaxmpc.cli bench qp ${QP_ARGS:---cpu-problems 
 part rbd "${T_RBD:-60}" python3 experiments/bench_rbd.py --device gpu --robots solo12,go2 --min-time 0.3 --json "$W/rbd.json"
 part walk_report "${T_WALK:-80}" python3 experiments/walk_report.py --random 64 --duration 10 --out "$W/walk_report.json"
 part tune "${T_TUNE:-110}" python3 experiments/tune_k.py --parts cost --robots ${TUNE_ROBOTS:-512} --duration 1.0 --dtype float32 --out "$W/tune"
-# How the task's loop scales with width and with the MPC's iteration budget: the sweep's forward program at
-# 128 and 4096 robots a call over 0.5 s, at max_iter 4000 (the default) and 1000 (each compiled apart; its line
-# per call gives the seconds). On 2026-12-22 (H100, float32) a call of 4 points x 128 robots x 3 s took 244 s
-# (81 ms a control step; compiling 41.5 s more): the batch's MPC solves run in lockstep to its slowest robot's
-# ADMM iterations (RESULTS.md), so a call should cost about the same at any width until the GPU is full, and
-# about max_iter times an iteration's latency; a row of tune_task's defaults below (five calls) outlasts its part.
-part task_width "${T_WIDTH:-560}" bash -c 'for m in ${WIDTH_MAX_ITER:-4000 1000}; do for p in ${WIDTH_POINTS:-1 32}; do python3 experiments/tune_task.py --parts sweep --duration 0.5 --robots 128 --held-out 128 --sweep-points $p --points-per-call $p --mpc-max-iter $m --dtype float32 --out "$0/task_width_${m}_$p"; done; done' "$W"
+# How the task's loop scales with width and with the MPC's stall rule: the sweep's forward program at 128
+# and 4096 robots a call over 0.5 s, with MPCParams.stall_checks 8 (the default since 2026-12-22) and 0
+# (OSQP's rule, which the 244 s below ran under), each compiled apart; its line per call gives the seconds.
+# On 2026-12-22 (H100, float32) a call of 4 points x 128 robots x 3 s took 244 s (81 ms a control step;
+# compiling 41.5 s more): the batch's MPC solves ran in lockstep to its slowest robot's ADMM iterations, 4000
+# in most periods, float32's rounding floor on the hardest QPs (RESULTS.md), which the stall rule stops at
+# 750 at most; a call should cost about the same at any width until the GPU is full.
+part task_width "${T_WIDTH:-560}" bash -c 'for p in ${WIDTH_POINTS:-1 32}; do for s in ${WIDTH_STALL:-8 0}; do python3 experiments/tune_task.py --parts sweep --duration 0.5 --robots 128 --held-out 128 --sweep-points $p --points-per-call $p --mpc-stall-checks $s --dtype float32 --out "$0/task_width_s${s}_$p"; done; done' "$W"
 # tune_task resumes from TASK_FROM (a folder of an earlier call's results.json, committed) when set: the
 # sweep's calls and tune1d's starts logged there with the same settings are not run again.
 if [ -n "${TASK_FROM:-}" ] && [ -f "$TASK_FROM/results.json" ]; then mkdir -p "$W/tune_task" && cp "$TASK_FROM/results.json" "$W/tune_task/"; fi

@@ -46,6 +46,7 @@ shared 2-core CPU):
 """
 
 import argparse
+import dataclasses
 import functools
 import json
 import os
@@ -69,7 +70,7 @@ W = "mpc.state_weights"
 APEX = "swing.apex_height"
 LEAVES = f"{K},log:{W},log:{APEX}"
 SWEEP_SETTINGS = ("task", "duration", "robots", "held_out", "dtype", "sweep_points", "sweep_range", "mpc_weights",
-                  "mpc_max_iter")
+                  "mpc_max_iter", "mpc_stall_checks")
 """The settings that decide the sweep's held-out curve and robot-seconds, all that tune1d reads of it: a run
 into the same --out with these equal keeps the sweep's figures (for tune1d) whatever its estimator."""
 RESUME_SETTINGS = SWEEP_SETTINGS + ("window", "clip", "tune_estimator", "sigma_k", "budget", "lr", "resample")
@@ -92,6 +93,9 @@ def build_parser():
     p.add_argument("--mpc-max-iter", type=argtypes.multiple(25), default=None,
                    help="the MPC's ADMM iteration budget, a multiple of 25 (jaxmpc.params.MPCParams.max_iter; "
                         "default 4000, the original's): a batch's loop waits for its slowest solve")
+    p.add_argument("--mpc-stall-checks", type=argtypes.at_least(int, 0), default=None,
+                   help="checks of 25 ADMM iterations without progress after which the MPC's solve stops at its "
+                        "rounding floor (jaxmpc.params.MPCParams.stall_checks; default 8; 0: OSQP's rule)")
     p.add_argument("--window", type=int, default=None, help="estimator window [MPC steps] (default: the task's)")
     p.add_argument("--clip", type=argtypes.positive_or_inf, default=None,
                    help="estimator clip norm, inf for none (default: the task's)")
@@ -161,8 +165,10 @@ class Study:
         self.args = args
         self.dtype = jnp.float64 if args.dtype == "float64" else jnp.float32
         self.params = default_params(self.dtype)
-        if args.mpc_max_iter is not None:
-            self.params = self.params.replace(mpc=self.params.mpc.replace(max_iter=args.mpc_max_iter))
+        budget = {name: value for name, value in (("max_iter", args.mpc_max_iter),
+                                                  ("stall_checks", args.mpc_stall_checks)) if value is not None}
+        if budget:
+            self.params = self.params.replace(mpc=self.params.mpc.replace(**budget))
         task = tuning_tasks.get_task(args.task)
         self.task = task if args.duration is None else task.with_duration(args.duration)
         self.window = self.task.window if args.window is None else args.window
@@ -637,10 +643,21 @@ def without_figures(results, keep=()):
     return out
 
 
+def fill_stall_checks(args):
+    """Set ``args.mpc_stall_checks`` to ``MPCParams``' default where not given. A results.json written
+    before the rule existed has no such setting (its MPC ran OSQP's rule, 0), so a run at the default
+    must not match it (:data:`SWEEP_SETTINGS`)."""
+    from jaxmpc.params import MPCParams
+
+    if args.mpc_stall_checks is None:
+        args.mpc_stall_checks = {f.name: f.default for f in dataclasses.fields(MPCParams)}["stall_checks"]
+    return args
+
+
 def main(argv=None):
     from sims import tuning_tasks
 
-    args = build_parser().parse_args(argv)
+    args = fill_stall_checks(build_parser().parse_args(argv))
     tuning_tasks.get_task(args.task).fill(args, "clip", "resample", "mpc_weights")
     if args.dtype == "float64":
         jax.config.update("jax_enable_x64", True)

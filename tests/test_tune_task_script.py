@@ -136,7 +136,7 @@ def test_only_a_run_of_the_same_settings_is_resumed():
     assert script.resumed_log(previous, other) == previous["log"]
 
 
-def test_the_mpc_iteration_budget_reaches_the_study_and_decides_the_sweep():
+def test_the_mpc_iteration_budget_and_stall_rule_reach_the_study_and_decide_the_sweep():
     from sims import tuning_tasks
 
     def parsed(*extra):
@@ -145,16 +145,25 @@ def test_the_mpc_iteration_budget_reaches_the_study_and_decides_the_sweep():
         tuning_tasks.get_task(args.task).fill(args, "clip", "resample", "mpc_weights")
         return args
 
-    args = parsed("--mpc-max-iter", "1000")
+    args = parsed("--mpc-max-iter", "1000", "--mpc-stall-checks", "0")
     study = script.Study(args)
-    assert study.params.mpc.max_iter == 1000
-    assert study.held[0].params.mpc.max_iter == 1000 and study.train.params.mpc.max_iter == 1000
+    assert (study.params.mpc.max_iter, study.params.mpc.stall_checks) == (1000, 0)
+    for objective in (study.held[0], study.train):
+        assert (objective.params.mpc.max_iter, objective.params.mpc.stall_checks) == (1000, 0)
     default = parsed()
-    assert script.Study(default).params.mpc.max_iter == 4000
+    mpc = script.Study(default).params.mpc
+    assert (mpc.max_iter, mpc.stall_checks) == (4000, 8)
     assert not script.same_settings(dict(settings=vars(default)), args, script.SWEEP_SETTINGS)
-    for bad in ("30", "0"):
+    resolved = script.fill_stall_checks(parsed())
+    assert resolved.mpc_stall_checks == 8
+    before_the_rule = {k: v for k, v in vars(resolved).items() if k != "mpc_stall_checks"}
+    assert not script.same_settings(dict(settings=before_the_rule), resolved, script.SWEEP_SETTINGS)
+    assert script.same_settings(dict(settings=vars(resolved)), resolved, script.SWEEP_SETTINGS)
+    only_stall = parsed("--mpc-stall-checks", "0")
+    assert not script.same_settings(dict(settings=vars(default)), only_stall, script.SWEEP_SETTINGS)
+    for flag, bad in (("--mpc-max-iter", "30"), ("--mpc-max-iter", "0"), ("--mpc-stall-checks", "-1")):
         with pytest.raises(SystemExit):
-            script.build_parser().parse_args(["--out", "x", "--mpc-max-iter", bad])
+            script.build_parser().parse_args(["--out", "x", flag, bad])
 
 
 def test_a_run_of_other_settings_keeps_none_of_the_parts_figures():
