@@ -11,6 +11,7 @@
 #                    cmeel.prefix tree holding only the libraries pinocchio's module loads
 #     PARTS="rollout qp rbd walk_report tune" bash experiments/gpu_session.sh
 #     PARTS="sweep robustness" bash experiments/gpu_session.sh
+#     PARTS="lockstep" bash experiments/gpu_session.sh      (the MPC's iterations and a call's seconds, stall rule on/off)
 #     PARTS="task_width" bash experiments/gpu_session.sh    (the task's loop at two widths, MPC stall rule on/off)
 #     PARTS="tune_task" bash experiments/gpu_session.sh     (issue 21's 1-D result at full size; TASK_FROM=DIR
 #                                                           resumes an earlier call's, committed under DIR)
@@ -32,7 +33,7 @@ if [ -f .whl/pin.tar.xz ]; then
     export PYTHONPATH=$PYTHONPATH:/tmp/peers/cmeel.prefix/lib/python3.12/site-packages
 fi
 OUT=${OUT:-out/gpu}
-PARTS=${PARTS:-rollout qp rbd walk_report tune sweep robustness task_width tune_task tune_task_mixed tune_task_many}
+PARTS=${PARTS:-rollout qp rbd walk_report tune sweep robustness lockstep task_width tune_task tune_task_mixed tune_task_many}
 W=${W:-/tmp/gpu_results}  # W=$OUT/... brings the parts' files back even from a call stopped at its limit
 mkdir -p "$W" "$OUT"
 { nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv
@@ -56,6 +57,9 @@ part qp "${T_QP:-110}" python3 -m jaxmpc.cli bench qp ${QP_ARGS:---cpu-problems 
 part rbd "${T_RBD:-60}" python3 experiments/bench_rbd.py --device gpu --robots solo12,go2 --min-time 0.3 --json "$W/rbd.json"
 part walk_report "${T_WALK:-80}" python3 experiments/walk_report.py --random 64 --duration 10 --out "$W/walk_report.json"
 part tune "${T_TUNE:-110}" python3 experiments/tune_k.py --parts cost --robots ${TUNE_ROBOTS:-512} --duration 1.0 --dtype float32 --out "$W/tune"
+# The MPC's lockstep on the GPU: the task's 128 held-out robots x 3 s, one compiled loop per stall rule (8, the
+# default, and 0, OSQP's rule): each rule's run seconds and the batch's slowest MPC solve a period.
+part lockstep "${T_LOCK:-300}" python3 experiments/mpc_lockstep.py --robots ${LOCK_ROBOTS:-128} --json "$W/mpc_lockstep.json"
 # How the task's loop scales with width and with the MPC's stall rule: the sweep's forward program at 128
 # and 4096 robots a call over 0.5 s, with MPCParams.stall_checks 8 (the default since 2026-12-22) and 0
 # (OSQP's rule, which the 244 s below ran under), each compiled apart; its line per call gives the seconds.

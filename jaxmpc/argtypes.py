@@ -14,6 +14,7 @@ Public names:
   even(low)             an even integer >= low (a batch of antithetic pairs).
   multiple(step)        a positive integer multiple of step (an iteration budget).
   positive_ints         comma-separated integers >= 1, as a list.
+  counts                comma-separated integers >= 0, as a list.
   names(allowed)        comma-separated names from ``allowed``, as a list.
   choice(names, what)   one name from ``names``.
   values                a value list: a,b,c or lin:A:B:N or log:A:B:N.
@@ -44,6 +45,7 @@ __all__ = [
     "even",
     "multiple",
     "positive_ints",
+    "counts",
     "names",
     "choice",
     "values",
@@ -142,15 +144,24 @@ def multiple(step):
     return parse
 
 
-def positive_ints(text):
-    """Comma-separated integers >= 1 (``'1,16,256'``), as a list."""
+def _int_list(text, low, what):
     try:
         parsed = [int(x) for x in text.split(",") if x.strip()]
     except ValueError:
         parsed = []
-    if not parsed or min(parsed) < 1:
-        _fail(f"must be comma-separated positive integers, got {text!r}")
+    if not parsed or min(parsed) < low:
+        _fail(f"must be comma-separated {what}, got {text!r}")
     return parsed
+
+
+def positive_ints(text):
+    """Comma-separated integers >= 1 (``'1,16,256'``), as a list."""
+    return _int_list(text, 1, "positive integers")
+
+
+def counts(text):
+    """Comma-separated integers >= 0 (``'8,0'``), as a list."""
+    return _int_list(text, 0, "integers >= 0")
 
 
 def names(allowed):

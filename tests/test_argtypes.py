@@ -47,6 +47,13 @@ def test_positive_ints():
             argtypes.positive_ints(bad)
 
 
+def test_counts():
+    assert argtypes.counts("8, 0") == [8, 0]
+    for bad in ("", "-1", "a", "8,-2"):
+        with pytest.raises(argparse.ArgumentTypeError, match="comma-separated integers >= 0"):
+            argtypes.counts(bad)
+
+
 def test_names_and_choice():
     assert argtypes.names(("a", "b"))("b, a") == ["b", "a"]
     with pytest.raises(argparse.ArgumentTypeError, match="choose from a, b"):
