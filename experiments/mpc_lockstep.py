@@ -32,7 +32,7 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-from jaxmpc import argtypes  # noqa: E402
+from jaxmpc import argtypes, compilation  # noqa: E402
 
 COLUMNS = ("stall_checks", "compile_s", "run_s", "fallen", "iterations_mean", "iterations_upright_mean",
            "slowest_mean", "upright_p999", "slowest_at_max", "wbc_fallback")
@@ -83,12 +83,12 @@ def measure(task, params, robots, stall_checks):
         return closed_loop.run_batch(objective.setup, p, b.profiles, b.base_velocity, b.disturbance,
                                      n_mpc_steps=objective.n_mpc_steps, full_trace=True)
 
+    executable, compile_s = compilation.compiled(jax.jit(loop), objective.params, batch,
+                                                 what=f"the closed loop ({robots} robots, stall_checks {stall_checks})")
     t0 = time.perf_counter()
-    compiled = jax.jit(loop).lower(objective.params, batch).compile()
-    t1 = time.perf_counter()
-    trace = jax.block_until_ready(compiled(objective.params, batch))
-    t2 = time.perf_counter()
-    return dict(stall_checks=stall_checks, compile_s=t1 - t0, run_s=t2 - t1, **lockstep(trace, params.mpc.max_iter))
+    trace = jax.block_until_ready(executable(objective.params, batch))
+    run_s = time.perf_counter() - t0
+    return dict(stall_checks=stall_checks, compile_s=compile_s, run_s=run_s, **lockstep(trace, params.mpc.max_iter))
 
 
 def main(argv=None):

@@ -46,7 +46,6 @@ shared 2-core CPU):
 """
 
 import argparse
-import dataclasses
 import functools
 import json
 import os
@@ -80,6 +79,8 @@ already logged."""
 
 
 def build_parser():
+    from jaxmpc import qp
+
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--parts", type=argtypes.names(PARTS), default=list(PARTS), help=f"comma-separated parts (default {','.join(PARTS)})")
     p.add_argument("--task", default="push_recovery", help="tuning task (default push_recovery)")
@@ -90,12 +91,13 @@ def build_parser():
     p.add_argument("--dtype", choices=("float32", "float64"), default="float64", help="dtype (default float64)")
     p.add_argument("--mpc-weights", choices=tuple(STATE_WEIGHT_SETS), default=None,
                    help="MPC state weights of the 1-D parts' points and of the gradient part (default: the task's)")
-    p.add_argument("--mpc-max-iter", type=argtypes.multiple(25), default=None,
-                   help="the MPC's ADMM iteration budget, a multiple of 25 (jaxmpc.params.MPCParams.max_iter; "
+    check = qp.Settings.check_every
+    p.add_argument("--mpc-max-iter", type=argtypes.multiple(check), default=None,
+                   help=f"the MPC's ADMM iteration budget, a multiple of {check} (jaxmpc.params.MPCParams.max_iter; "
                         "default 4000, the original's): a batch's loop waits for its slowest solve")
     p.add_argument("--mpc-stall-checks", type=argtypes.at_least(int, 0), default=None,
-                   help="checks of 25 ADMM iterations without progress after which the MPC's solve stops at its "
-                        "rounding floor (jaxmpc.params.MPCParams.stall_checks; default 8; 0: OSQP's rule)")
+                   help=f"checks of {check} ADMM iterations without progress after which the MPC's solve stops at "
+                        "its rounding floor (jaxmpc.params.MPCParams.stall_checks; default 8; 0: OSQP's rule)")
     p.add_argument("--window", type=int, default=None, help="estimator window [MPC steps] (default: the task's)")
     p.add_argument("--clip", type=argtypes.positive_or_inf, default=None,
                    help="estimator clip norm, inf for none (default: the task's)")
@@ -650,7 +652,7 @@ def fill_stall_checks(args):
     from jaxmpc.params import MPCParams
 
     if args.mpc_stall_checks is None:
-        args.mpc_stall_checks = {f.name: f.default for f in dataclasses.fields(MPCParams)}["stall_checks"]
+        args.mpc_stall_checks = MPCParams.stall_checks
     return args
 
 

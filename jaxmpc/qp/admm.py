@@ -394,13 +394,15 @@ class _Solver:
         near = (res["prim"] <= loose * res["prim_tol"]) & (res["dual"] <= loose * res["dual_tol"])
         if cfg.check_dualgap:
             near = near & (jnp.abs(res["gap"]) <= loose * res["gap_tol"])
-        ratio = jnp.maximum(res["prim"] / res["prim_tol"], res["dual"] / res["dual_tol"])
-        if cfg.check_dualgap:
-            ratio = jnp.maximum(ratio, jnp.abs(res["gap"]) / res["gap_tol"])
-        progress = ratio < STALL_PROGRESS * st.anchor
-        anchor = jnp.where(progress, ratio, st.anchor)
-        since = jnp.where(progress, 0, st.since + 1).astype(jnp.int32)
-        stalled = near & (since >= cfg.stall_checks) if cfg.stall_checks else False
+        anchor, since, stalled = st.anchor, st.since, False
+        if cfg.stall_checks:
+            ratio = jnp.maximum(res["prim"] / res["prim_tol"], res["dual"] / res["dual_tol"])
+            if cfg.check_dualgap:
+                ratio = jnp.maximum(ratio, jnp.abs(res["gap"]) / res["gap_tol"])
+            progress = ratio < STALL_PROGRESS * st.anchor
+            anchor = jnp.where(progress, ratio, st.anchor)
+            since = jnp.where(progress, 0, st.since + 1).astype(jnp.int32)
+            stalled = near & (since >= cfg.stall_checks)
         dx, dy = (x - st.x) / k, (y - st.y) / k
         pinf = ~prim_ok & self.primal_infeasible(dy)
         dinf = ~dual_ok & self.dual_infeasible(dx, (px - st.Px) / k, (ax - st.Ax) / k)
