@@ -33,6 +33,7 @@ Public names:
   start_estimate(model, params, data)        the complementary estimator at the start.
   measure(data)                              section 1: MJX state -> Measurement.
   FALL_HEIGHT, FALL_TILT, has_fallen(q)      the fall detector.
+  parked(stand, q)                           what a fallen robot's parked controller is handed.
   local_velocity(q, v)                       base (vx, vy, wz) in the yaw frame.
   zero_sums, add_control_step                the trace's per-MPC-step reductions.
   com_height(model, q, feet)                 CoM height above the lowest foot.
@@ -61,7 +62,7 @@ from sims import rollout as ro
 from sims.rollout import mjx
 from sims import solo12
 
-__all__ = ["ESTIMATORS", "check_estimator", "start_estimate", "FALL_HEIGHT", "FALL_TILT", "has_fallen",
+__all__ = ["ESTIMATORS", "check_estimator", "start_estimate", "FALL_HEIGHT", "FALL_TILT", "has_fallen", "parked",
            "local_velocity", "zero_sums", "add_control_step", "com_height", "measure", "Setup", "make_setup",
            "LoopState", "init", "run", "simulate", "run_batch", "metrics", "mpc_failures"]
 
@@ -163,6 +164,21 @@ def has_fallen(q) -> jnp.ndarray:
     rpy = spatial.rotation_to_rpy(spatial.quaternion_to_rotation(q[3:7]))
     tilted = jnp.any(jnp.abs(rpy[:2]) > FALL_TILT)
     return tilted | (q[2] < FALL_HEIGHT) | ~jnp.all(jnp.isfinite(q))
+
+
+def parked(stand, q) -> ctl.Measurement:
+    """The measurement a fallen robot's controller is handed once parked (:func:`run`'s ``park_fallen``):
+    the standing configuration ``stand`` (19,) at rest, moved to the horizontal position and heading of the
+    robot's configuration ``q`` where those are finite (the origin and no heading where they are not)."""
+    stand = jnp.asarray(stand)
+    q = jnp.asarray(q, stand.dtype)
+    # Cleaned before any arithmetic, so that a fallen robot's non-finite state gives finite derivatives.
+    xy = jnp.where(jnp.isfinite(q[:2]), q[:2], 0.0)
+    quat = jnp.where(jnp.all(jnp.isfinite(q[3:7])), q[3:7], jnp.asarray([0.0, 0.0, 0.0, 1.0], stand.dtype))
+    yaw = spatial.rotation_to_rpy(spatial.quaternion_to_rotation(quat))[2]
+    heading = spatial.rotation_to_quaternion(spatial.rotation_z(yaw))
+    return ctl.Measurement(q=jnp.concatenate([xy, stand[2:3], heading, stand[7:]]),
+                           v=jnp.zeros(stand.shape[0] - 1, stand.dtype))
 
 
 def local_velocity(q, v) -> jnp.ndarray:
@@ -311,7 +327,7 @@ def init(setup: Setup, params, gait: gaits.Gait = None, n_robots: int = 1, param
 
 def run(setup: Setup, params, profiles: joystick.Profile, state: LoopState, n_mpc_steps: int,
         params_axes=None, disturbance=None, disturbance_axes=0, controller: ctl.Controller = None,
-        estimator: str = "perfect"):
+        estimator: str = "perfect", park_fallen: bool = False):
     """Continue a batch of closed loops for ``n_mpc_steps`` periods of ``setup.period`` control steps.
 
     Every control step calls ``controller.step`` then MJX physics; the first
@@ -341,6 +357,15 @@ def run(setup: Setup, params, profiles: joystick.Profile, state: LoopState, n_mp
       estimator: one of :data:`ESTIMATORS`, the one ``state`` was made with.
         With ``"complementary"`` the filter steps after every physics step on
         that step's sensor sample and the step's planned contacts.
+      park_fallen: from the period after a robot's fall (``fallen``, latched)
+        on, hand its controller :func:`parked` (the standing start where it
+        lies, at rest) and a zero command, and give its motors no torque
+        (static). A fallen robot's QPs otherwise run to their iteration
+        limits, and a batch's solves run in lockstep until their slowest
+        member stops, so every robot of the batch pays for them; parked, they
+        cost what a standing robot's do. What follows a fall is then a limp
+        robot's motion: for scores that count a fallen step as fallen
+        whatever it holds (:mod:`sims.tuning`).
 
     Returns:
       ``(state, trace)``: a :class:`jaxmpc.trace.Trace` with one entry per
@@ -361,6 +386,7 @@ def run(setup: Setup, params, profiles: joystick.Profile, state: LoopState, n_mp
     controller = ctl.reactive_walking() if controller is None else controller
     period = setup.period
     dt_period = period * setup.timestep
+    stand = measure(setup.data).q
 
     def one_robot(p, profile, loop, w):
         model = setup.mjx_model if w is None else dist.model_error(setup.mjx_model, w)
@@ -379,7 +405,14 @@ def run(setup: Setup, params, profiles: joystick.Profile, state: LoopState, n_mp
                 else:
                     tick = observer.tick
                     seen, observer = dist.observe(w, observer, view, setup.model)
-                tau, state, diag = controller.step(p, state, seen, cmd, k == 0)
+                told = cmd
+                if park_fallen:
+                    seen = jax.tree_util.tree_map(lambda a, b: jnp.where(loop.fallen, a, b),
+                                                  parked(stand, meas.q), seen)
+                    told = jnp.where(loop.fallen, 0.0, cmd)
+                tau, state, diag = controller.step(p, state, seen, told, k == 0)
+                if park_fallen:
+                    tau = jnp.where(loop.fallen, 0.0, tau)
                 if w is None:
                     applied = tau
                     data = data.replace(ctrl=tau)
@@ -505,7 +538,7 @@ def _metrics_only(trace: Trace) -> Trace:
 
 def run_batch(setup: Setup, params, profiles, base_velocity, disturbance=None, *, n_mpc_steps: int,
               batched_leaves: tuple = (), told_payload: bool = False, full_trace: bool = False,
-              estimator: str = "perfect") -> Trace:
+              estimator: str = "perfect", park_fallen: bool = False) -> Trace:
     """The closed loops of a batch of independent runs from the standing start, as experiments run them.
 
     Args:
@@ -524,6 +557,8 @@ def run_batch(setup: Setup, params, profiles, base_velocity, disturbance=None, *
       full_trace: keep every field of the trace (static); by default only
         what :func:`metrics` reads, besides ``q`` and ``v``.
       estimator: one of :data:`ESTIMATORS` (static).
+      park_fallen: park each run's controller once it has fallen (static;
+        :func:`run`).
 
     Returns:
       the :class:`jaxmpc.trace.Trace` of the runs.
@@ -538,5 +573,6 @@ def run_batch(setup: Setup, params, profiles, base_velocity, disturbance=None, *
         params = jax.vmap(with_payload, in_axes=(axes, 0, 0))(params, disturbance.payload, disturbance.com_offset)
         axes = 0
     state = init(setup, params, None, n, axes, disturbance, base_velocity=base_velocity, estimator=estimator)
-    _, trace = run(setup, params, profiles, state, n_mpc_steps, axes, disturbance, estimator=estimator)
+    _, trace = run(setup, params, profiles, state, n_mpc_steps, axes, disturbance, estimator=estimator,
+                   park_fallen=park_fallen)
     return trace if full_trace else _metrics_only(trace)

@@ -135,6 +135,23 @@ def test_has_fallen_flags_low_tilted_and_non_finite_states():
         assert bool(closed_loop.has_fallen(jnp.asarray(q)))
 
 
+def test_a_parked_robot_stands_at_rest_where_it_lies_with_finite_derivatives():
+    stand = _q([0, 0, 0.235], [0, 0, 0], np.linspace(-0.5, 0.5, 12))
+    lying = _q([0.7, -0.4, 0.05], [1.4, 0.3, 2.5], np.ones(12))
+    seen = closed_loop.parked(jnp.asarray(stand), jnp.asarray(lying))
+    # Pinocchio's rpy of the lying base keeps its yaw only: roll and pitch are the standing start's.
+    expected = _q([0.7, -0.4, 0.235], [0, 0, pin.rpy.matrixToRpy(pin.rpy.rpyToMatrix(1.4, 0.3, 2.5))[2]],
+                  stand[7:])
+    np.testing.assert_allclose(seen.q, expected, atol=1e-12)
+    np.testing.assert_array_equal(seen.v, np.zeros(18))
+    broken = lying.copy()
+    broken[[0, 4]] = np.nan
+    seen = closed_loop.parked(jnp.asarray(stand), jnp.asarray(broken))
+    np.testing.assert_allclose(seen.q, np.concatenate([[0.0, -0.4, 0.235, 0, 0, 0, 1], stand[7:]]), atol=1e-12)
+    grad = jax.grad(lambda q: jnp.sum(closed_loop.parked(jnp.asarray(stand), q).q))(jnp.asarray(broken))
+    assert np.all(np.isfinite(grad)) and grad[0] == 0.0 and grad[1] == 1.0
+
+
 def test_local_velocity_is_the_base_velocity_in_the_yaw_frame():
     rng = np.random.default_rng(3)
     for _ in range(5):

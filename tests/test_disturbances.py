@@ -321,7 +321,7 @@ def loop_inputs(params):
     return gait, profiles, CONFIG.n_mpc_steps(params.timing)
 
 
-def _simulate(setup, params, loop_inputs, specs, model_error="unknown"):
+def _simulate(setup, params, loop_inputs, specs, model_error="unknown", park_fallen=False):
     gait, profiles, n = loop_inputs
     seeds = [SEED] * len(specs)
     w = dist.make_disturbances(setup, specs, seeds, CONFIG.settings, dtype=jnp.float64)
@@ -329,7 +329,7 @@ def _simulate(setup, params, loop_inputs, specs, model_error="unknown"):
     program = runner.Program(fn=closed_loop.run_batch, batched=(False, False, True, True, True),
                              out_batched=traces.batched_spec,
                              static=(("n_mpc_steps", n), ("told_payload", model_error == "known"),
-                                     ("estimator", "perfect")))
+                                     ("estimator", "perfect")) + ((("park_fallen", True),) if park_fallen else ()))
     args = program.place((setup, params.replace(gait=gait), profiles, velocity, w))
     exe, _ = program.compile(*args)
     return w, jax.device_get(exe(*args))
@@ -351,6 +351,25 @@ def test_a_robot_pushed_over_leaves_the_others_unchanged(batches, params):
         for a, b in zip(jax.tree_util.tree_leaves(traces.select(with_fallen, [i])),
                         jax.tree_util.tree_leaves(traces.select(without, [i]))):
             np.testing.assert_array_equal(a, b, err_msg=f"robot {i}")
+
+
+def test_a_parked_fallen_robot_falls_as_before_gets_no_torque_and_leaves_the_others_unchanged(
+        setup, params, loop_inputs, batches):
+    """``park_fallen``: the robot pushed over falls at the same period; from the next one its controller
+    is handed the standing start where it lies (its MPC then solves) and its motors get nothing; its
+    batch-mates' trajectories do not change."""
+    (_, unparked), _ = batches
+    _, parked = _simulate(setup, params, loop_inputs, [MILD, HARD, MIXED], park_fallen=True)
+    np.testing.assert_array_equal(parked.fallen, unparked.fallen)
+    for i in (0, 2):
+        for a, b in zip(jax.tree_util.tree_leaves(traces.select(parked, [i])),
+                        jax.tree_util.tree_leaves(traces.select(unparked, [i]))):
+            np.testing.assert_array_equal(a, b, err_msg=f"robot {i}")
+    fall = int(np.argmax(parked.fallen[1]))
+    np.testing.assert_array_equal(parked.q[1, :fall + 1], unparked.q[1, :fall + 1])
+    assert fall + 2 < parked.fallen.shape[1], "the robot falls too late to be parked"
+    np.testing.assert_array_equal(parked.tau[1, fall + 1:], 0.0)
+    assert not np.any(parked.diagnostics.mpc_fallback[1, fall + 2:])
 
 
 def test_the_push_acts_in_its_window_and_direction(batches):
