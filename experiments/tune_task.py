@@ -14,9 +14,11 @@ depends on the footstep law; the parts, in order:
             the same seeds, its spread against the number of pairs;
   sweep     the held-out objective, and the training one, on a grid of k;
   tune1d    adam on k alone from each of --starts with at most --budget of the
-            sweep's simulated robot-seconds; the end point on the held-out set
-            against the sweep's best (--tune-estimator: the pathwise, zeroth-order
-            or mixed gradient of sims.tuning.Estimator, its clip on dJ/dk alone);
+            sweep's simulated robot-seconds, the starts side by side in one batch
+            (sims.tuning.tune_points: on a GPU a step of all of them costs about
+            one of one); the end point on the held-out set against the sweep's
+            best (--tune-estimator: the pathwise, zeroth-order or mixed gradient
+            of sims.tuning.Estimator, its clip on dJ/dk alone);
   many      k, the 12 MPC state weights (log) and the swing apex height (log) by
             gradient, and an evosax strategy (--es) given the same simulated
             robot-seconds (its members scored on --es-robots robots each; with
@@ -26,7 +28,8 @@ depends on the footstep law; the parts, in order:
             original's later weights on the held-out set.
 
 Every program works on batches of --robots robots (the held-out set is cut
-into batches of that size) and every part tunes the same three leaves, the
+into batches of that size; tune1d's gradient on one of --robots times the
+starts) and every part tunes the same three leaves, the
 optimiser masked to k in the 1-D parts, whose points hold the weights and the
 apex at the task's: a compiled program for each estimator
 (the per-window gradients, truncated and exact, unless --estimators leaves one
@@ -98,6 +101,9 @@ def build_parser():
     p.add_argument("--mpc-stall-checks", type=argtypes.at_least(int, 0), default=None,
                    help=f"checks of {check} ADMM iterations without progress after which the MPC's solve stops at "
                         "its rounding floor (jaxmpc.params.MPCParams.stall_checks; default 8; 0: OSQP's rule)")
+    p.add_argument("--park-fallen", action=argparse.BooleanOptionalAction, default=True,
+                   help="park a fallen robot's controller (sims.closed_loop.run; the scores do not change, the "
+                        "batch's QPs stop waiting on it; default on)")
     p.add_argument("--window", type=int, default=None, help="estimator window [MPC steps] (default: the task's)")
     p.add_argument("--clip", type=argtypes.positive_or_inf, default=None,
                    help="estimator clip norm, inf for none (default: the task's)")
@@ -198,8 +204,9 @@ class Study:
         from sims import tuning_tasks
 
         n_robots = self.args.robots if n_robots is None else n_robots
-        return tuning_tasks.objective(self.task, self.params, self.leaves, seed=int(seed), n_robots=n_robots,
-                                      first=first, setup=self.setup, smoothing=dict(smoothing), paired=paired)
+        objective = tuning_tasks.objective(self.task, self.params, self.leaves, seed=int(seed), n_robots=n_robots,
+                                           first=first, setup=self.setup, smoothing=dict(smoothing), paired=paired)
+        return objective.replace(park_fallen=objective.park_fallen and self.args.park_fallen)
 
     def training_batch(self, i):
         """The training objective on batch ``i`` of the training seed (robots ``i --robots`` on)."""
@@ -219,11 +226,12 @@ class Study:
 
         return tuning.fresh_point(dict(self.base, **{K: jnp.asarray(k, self.dtype)}))
 
-    def estimate(self, truncate=True, kind=None, tuned=None):
+    def estimate(self, truncate=True, kind=None, tuned=None, points=False):
         """``estimate(objective, phi)``: :func:`sims.tuning.estimate` with ``kind`` (default
         ``--tune-estimator``), ``--clip`` and the window, on the study's compiled programs; with ``tuned``
         (paths), the other leaves' window gradients are zeroed first, so that the clip and the finiteness
-        test of :func:`sims.tuning.combine` see only the leaves tuned."""
+        test of :func:`sims.tuning.combine` see only the leaves tuned. With ``points``,
+        ``estimate(objective, phis)``: :func:`sims.tuning.estimate_points`, the points side by side."""
         from sims import tuning
 
         kind = self.kind if kind is None else kind
@@ -232,20 +240,22 @@ class Study:
         gradients = functools.partial(program, window=self.window if kind != "zeroth" else 0, truncate=truncate)
         if tuned is not None and kind != "zeroth":
             gradients = _keeping(gradients, tuned)
-        return functools.partial(tuning.estimate, estimator=estimator, gradients=gradients)
+        return functools.partial(tuning.estimate_points if points else tuning.estimate, estimator=estimator,
+                                 gradients=gradients)
 
     def value_and_grad(self, objective, truncate=True, kind=None, tuned=None):
         """The estimator's ``value_and_grad(phi)`` on ``objective`` (:meth:`estimate`)."""
         return functools.partial(self.estimate(truncate, kind, tuned), objective)
 
     def training(self):
-        """tune1d's ``value_and_grad(phi)`` of k alone: on the training batch, or with --resample on batch
-        ``i`` of the training seed at evaluation ``i`` (:class:`sims.tuning.Resampled`)."""
+        """tune1d's ``value_and_grads(phis)`` of k alone, the starts side by side: on the training batch, or
+        with --resample on batch ``i`` of the training seed at evaluation ``i`` (:class:`sims.tuning.Resampled`)."""
         from sims import tuning
 
+        estimate = self.estimate(tuned=(K,), points=True)
         if not self.args.resample:
-            return self.value_and_grad(self.train, tuned=(K,))
-        return tuning.Resampled(self.estimate(tuned=(K,)), self.training_batch)
+            return functools.partial(estimate, self.train)
+        return tuning.Resampled(estimate, self.training_batch)
 
     def window_gradients(self, objective, phi, truncate=True):
         """``((scores, aux), grads)``: :func:`sims.tuning.window_gradients` at ``phi``, per robot and window."""
@@ -464,22 +474,34 @@ def tune1d_part(study, sweep, log, done=()):
     evaluations = int(args.budget * sweep["robot_seconds"] // study.robot_seconds)
     steps = max(evaluations - 1, 0)
     finished = {(r["k0"], r["steps"]): r for r in done if "k0" in r}
-    rows = []
-    for k0 in args.starts:
-        if (k0, steps) in finished:
-            rows.append(finished[(k0, steps)])
-            continue
+    todo = [k0 for k0 in args.starts if (k0, steps) not in finished]
+    if todo:
         optimizer = _masked_adam(study, {K: args.lr, W: 0.0, APEX: 0.0})
+
+        def report(i, entry, *_):
+            if i == len(todo) - 1:
+                print(f"  tune1d step {entry['step']} of {steps}, {len(todo)} starts side by side: "
+                      f"{entry['seconds']:.1f} s", flush=True)
+
         t0 = time.perf_counter()
-        phi, history = tuning.tune(study.training(), study.point(k0), study.leaves, optimizer, steps, progress=False)
-        row = dict(k0=k0, lr=args.lr, steps=steps, resample=args.resample, k=[e["values"][K] for e in history],
-                   loss=[e["loss"] for e in history], grad=[e["grad"][K] for e in history],
-                   nonfinite=[e.get("nonfinite_windows") for e in history], final_k=history[-1]["values"][K],
-                   best_train_k=min(history, key=lambda e: e["loss"])["values"][K],
-                   robot_seconds=float(len(history) * study.robot_seconds),
-                   sweep_robot_seconds=sweep["robot_seconds"], seconds=time.perf_counter() - t0)
-        rows.append(row)
-        log(row)
+        runs = tuning.tune_points(study.training(), [study.point(k0) for k0 in todo], study.leaves, optimizer,
+                                  steps, progress=False, callback=report)
+        seconds = time.perf_counter() - t0
+        for k0, (_, history, error) in zip(todo, runs):
+            if error is not None:
+                continue
+            row = dict(k0=k0, lr=args.lr, steps=steps, resample=args.resample, k=[e["values"][K] for e in history],
+                       loss=[e["loss"] for e in history], grad=[e["grad"][K] for e in history],
+                       nonfinite=[e.get("nonfinite_windows") for e in history], final_k=history[-1]["values"][K],
+                       best_train_k=min(history, key=lambda e: e["loss"])["values"][K],
+                       robot_seconds=float(len(history) * study.robot_seconds),
+                       sweep_robot_seconds=sweep["robot_seconds"], side_by_side=len(todo), seconds=seconds)
+            finished[(k0, steps)] = row
+            log(row)
+        for k0, (_, _, error) in zip(todo, runs):
+            if error is not None:
+                raise SystemExit(f"tune1d from k = {k0}: {error}")
+    rows = [finished[(k0, steps)] for k0 in args.starts]
     if all("final_held_out" in r for r in rows):
         return rows
     # Both ends of every start in as few calls as the forward program's points allow.

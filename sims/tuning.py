@@ -44,10 +44,13 @@ Public names:
   Estimator, ESTIMATOR_KINDS, window_points, window_gradients, robot_gradients, combine, zeroth_order,
   mix, estimate                       the gradient estimator of long rollouts: pathwise,
                                       zeroth-order or mixed.
+  tiled, estimate_points              the estimate at several points side by side in one batch.
   stacked, sweep_points               many points in parallel batches of one size.
   central_difference                  central finite difference along one leaf.
   tune, NonFiniteError                an optax loop with a progress bar, resumable.
-  Resampled                           a value_and_grad on a fresh training batch at every evaluation.
+  tune_points                         that loop from several starts side by side.
+  Resampled                           a value_and_grad (of one point, or of several bound to
+                                      estimate_points) on a fresh training batch at every evaluation.
   fresh_point(phi)                    a point as new, strongly typed arrays.
   history_rows, plot_history          its history as a table and a plot.
 
@@ -94,6 +97,8 @@ __all__ = [
     "robot_gradients",
     "combine",
     "estimate",
+    "tiled",
+    "estimate_points",
     "ESTIMATOR_KINDS",
     "zeroth_order",
     "mix",
@@ -103,6 +108,7 @@ __all__ = [
     "NonFiniteError",
     "fresh_point",
     "tune",
+    "tune_points",
     "Resampled",
     "history_rows",
     "plot_history",
@@ -317,6 +323,11 @@ class Objective:
       estimator: the state the controller is handed, one of
         :data:`sims.closed_loop.ESTIMATORS` (static); the gradient runs
         through the complementary estimator too.
+      park_fallen: whether a fallen robot's controller is parked
+        (:func:`sims.closed_loop.run`; static): :func:`build_objective` sets
+        it where ``weights.fall`` scores a fallen step by the fall alone, so
+        that what the robot does after it changes no score, and the batch's
+        QP solves no longer wait on a fallen robot's.
     """
 
     setup: closed_loop.Setup
@@ -329,6 +340,7 @@ class Objective:
     start_step: int = static_field(0)
     mesh: object = static_field(None)
     estimator: str = static_field("perfect")
+    park_fallen: bool = static_field(False)
 
     @property
     def n_robots(self) -> int:
@@ -436,6 +448,7 @@ def build_objective(setup: closed_loop.Setup, params: Params, leaves: LeafSpec, 
         start_step=start_step,
         mesh=mesh,
         estimator=estimator,
+        park_fallen=weights.fall is not None,
     )
     return parallel.place(objective, False, mesh)
 
@@ -515,7 +528,7 @@ def _scored_fields(trace) -> dict:
 
 
 def _simulate(setup, params, psi, profiles, base_velocity, disturbance, *, leaves: LeafSpec, n_mpc_steps: int,
-              window: int, truncate: bool, estimator: str):
+              window: int, truncate: bool, estimator: str, park_fallen: bool):
     """The scored fields of the batch's rollouts at per-robot coordinates ``psi``.
 
     ``window = 0``: one rollout, ``psi`` leaves (robots, *shape). Otherwise
@@ -526,7 +539,8 @@ def _simulate(setup, params, psi, profiles, base_velocity, disturbance, *, leave
     paths = tuple(pytree.parse_path(p, params).leaf for p in leaves.paths)
     if not window:
         trace = closed_loop.run_batch(setup, _with_leaves(params, leaves, psi), profiles, base_velocity, disturbance,
-                                      n_mpc_steps=n_mpc_steps, batched_leaves=paths, estimator=estimator)
+                                      n_mpc_steps=n_mpc_steps, batched_leaves=paths, estimator=estimator,
+                                      park_fallen=park_fallen)
         return _scored_fields(trace)
     n = base_velocity.shape[0]
     per_window = {p: jnp.moveaxis(x, 1, 0) for p, x in psi.items()}
@@ -538,7 +552,7 @@ def _simulate(setup, params, psi, profiles, base_velocity, disturbance, *, leave
         if truncate:
             state = jax.tree_util.tree_map(jax.lax.stop_gradient, state)
         state, trace = closed_loop.run(setup, _with_leaves(params, leaves, psi_w), profiles, state, window, axes,
-                                       disturbance, estimator=estimator)
+                                       disturbance, estimator=estimator, park_fallen=park_fallen)
         return state, _scored_fields(trace)
 
     _, fields = jax.lax.scan(one_window, state, per_window)
@@ -584,7 +598,8 @@ def robot_loss(objective: Objective, psi: dict, window: int = 0, truncate: bool 
     mesh = objective.mesh
     batch = objective.batch
     simulate = functools.partial(_simulate, leaves=objective.leaves, n_mpc_steps=objective.n_mpc_steps,
-                                 window=window, truncate=truncate, estimator=objective.estimator)
+                                 window=window, truncate=truncate, estimator=objective.estimator,
+                                 park_fallen=objective.park_fallen)
     split = parallel.over_runs(simulate, (False, False, True, True, True, True), True, mesh)
     fields = split(objective.setup, objective.params, psi, batch.profiles, batch.base_velocity, batch.disturbance)
     s = objective.start_step
@@ -884,21 +899,82 @@ def estimate(objective: Objective, phi: dict, estimator: Estimator, gradients=No
       ValueError: for a bad estimator or, for the zeroth-order and mixed
         kinds, an unpaired batch.
     """
+    return estimate_points(objective, [phi], estimator, gradients)[0]
+
+
+def tiled(objective: Objective, copies: int) -> Objective:
+    """The objective with its batch repeated ``copies`` times: robot ``c n + b`` runs robot ``b``'s scenario
+    with robot ``b``'s draws, so that one batch evaluates ``copies`` points side by side on the same robots
+    (:func:`estimate_points`). One copy is the objective itself.
+
+    Raises:
+      ValueError: for fewer than one copy.
+    """
+    if int(copies) < 1:
+        raise ValueError(f"copies must be at least 1, got {copies}")
+    if copies == 1:
+        return objective
+    batch = jax.tree_util.tree_map(lambda x: jnp.concatenate([x] * int(copies)), objective.batch)
+    return parallel.place(objective.replace(batch=batch), False, objective.mesh)
+
+
+def estimate_points(objective: Objective, phis, estimator: Estimator, gradients=None) -> list:
+    """:func:`estimate` at each of ``phis`` (a list of points), their rollouts side by side in one batch of
+    :func:`tiled` copies of the objective's robots: on a GPU, where a batch's closed loop costs about the
+    same at any width it fills, several tuning runs (starts) advance for the price of one.
+
+    Robots are independent (:func:`robot_loss`), so each point's estimate is
+    the one :func:`estimate` makes of it alone, on the same robots and draws.
+
+    Args:
+      objective: the objective.
+      phis: the points (at least one).
+      estimator: the estimator.
+      gradients: as :func:`estimate`'s, called once on the tiled objective
+        (``len(phis)`` times its robots).
+
+    Returns:
+      one ``((J, aux), g)`` per point, as :func:`estimate` returns.
+
+    Raises:
+      ValueError: for no points, a bad estimator or, for the zeroth-order and
+        mixed kinds, an unpaired batch.
+    """
+    if not phis:
+        raise ValueError("give at least one point")
     estimator.check()
     if estimator.kind != "first":
         # Before the rollouts, not after them in zeroth_order.
         _check_paired(objective, estimator.kind)
+    wide = tiled(objective, len(phis))
+    join = lambda *xs: jnp.concatenate(xs)
     if estimator.kind == "zeroth":
         if gradients is None:
             gradients = robot_loss
-        scores, aux = gradients(objective, coordinates(objective, phi))
+        psi = jax.tree_util.tree_map(join, *[coordinates(objective, phi) for phi in phis])
+        scores, aux = gradients(wide, psi)
+        grads = None
+    else:
+        if gradients is None:
+            gradients = functools.partial(window_gradients, window=estimator.window, truncate=estimator.truncate)
+        psi = jax.tree_util.tree_map(join, *[window_points(objective, phi, estimator.window) for phi in phis])
+        (scores, aux), grads = gradients(wide, psi)
+    n = objective.n_robots
+    out = []
+    for i in range(len(phis)):
+        part = functools.partial(jax.tree_util.tree_map, lambda x: x[i * n:(i + 1) * n])
+        out.append(_estimated(objective, estimator, part(scores), part(aux), None if grads is None else part(grads)))
+    return out
+
+
+def _estimated(objective: Objective, estimator: Estimator, scores, aux, grads):
+    """:func:`estimate`'s result from one point's robot scores, aux and window gradients (None for the
+    zeroth-order kind)."""
+    if estimator.kind == "zeroth":
         zeroth = zeroth_order(objective, scores)
         g = {p: jnp.mean(x, axis=0) for p, x in zeroth.items()}
         counts = dict(nonfinite=(~jnp.isfinite(scores)).astype(jnp.int32), clipped=jnp.zeros(scores.shape, jnp.int32))
         return (jnp.mean(scores), dict(aux, zeroth_grads=zeroth, **counts)), g
-    if gradients is None:
-        gradients = functools.partial(window_gradients, window=estimator.window, truncate=estimator.truncate)
-    (scores, aux), grads = gradients(objective, window_points(objective, phi, estimator.window))
     g, info = combine(grads, estimator.clip)
     aux = dict(aux, **info)
     if estimator.kind == "mixed":
@@ -1023,6 +1099,40 @@ def tune(value_and_grad, phi0: dict, leaves: LeafSpec, optimizer, steps: int, pr
       ``nonfinite_windows`` and ``clipped_windows`` (robot windows dropped and
       clipped).
     """
+    [(phi, history, error)] = tune_points(
+        lambda phis: [value_and_grad(phis[0])], [phi0], leaves, optimizer, steps, progress,
+        None if callback is None else lambda _, *entry: callback(*entry), start,
+        None if opt_state is None else [opt_state])
+    if error is not None:
+        raise error
+    return phi, history
+
+
+def tune_points(value_and_grads, phis0, leaves: LeafSpec, optimizer, steps: int, progress: bool = True,
+                callback=None, start: int = 0, opt_states=None) -> list:
+    """:func:`tune` from each of ``phis0``, side by side: every step evaluates all the runs' points in one
+    call (:func:`estimate_points`), then updates each run with its own optimiser state.
+
+    A run whose objective or gradient is not finite stops there (its
+    :class:`NonFiniteError` is returned, nothing of that step kept); its
+    last point is still handed to ``value_and_grads``, so the call keeps its
+    width, and the other runs go on.
+
+    Args:
+      value_and_grads: ``value_and_grads(phis) -> [((J, aux), dJ/dphi), ...]``,
+        one per point.
+      phis0: the starts (optimiser coordinates), the points of step ``start``.
+      leaves, optimizer, steps, progress: as :func:`tune`'s.
+      callback: ``callback(i, entry, phi, opt_state)`` after each evaluation
+        of run ``i``, with its next point and optimiser state (None after its
+        last).
+      start: the step the starts are at (a resumed run).
+      opt_states: the runs' optimiser states at ``phis0`` (default: fresh).
+
+    Returns:
+      one ``(phi, history, error)`` per start: :func:`tune`'s final point and
+      history, and None or the :class:`NonFiniteError` that stopped it.
+    """
     import optax
     from tqdm import tqdm
 
@@ -1030,42 +1140,58 @@ def tune(value_and_grad, phi0: dict, leaves: LeafSpec, optimizer, steps: int, pr
         raise ValueError(f"steps must be non-negative, got {steps}")
     if not 0 <= start <= steps:
         raise ValueError(f"start must be in [0, steps] = [0, {steps}], got {start}")
-    phi = fresh_point(phi0)
-    opt_state = optimizer.init(phi) if opt_state is None else opt_state
-    history = []
+    if not phis0:
+        raise ValueError("give at least one start")
+    phis = [fresh_point(phi) for phi in phis0]
+    states = [optimizer.init(phi) for phi in phis] if opt_states is None else list(opt_states)
+    histories = [[] for _ in phis]
+    errors = [None] * len(phis)
     bar = tqdm(total=steps + 1, initial=start, disable=not progress, desc="tune", unit="eval")
     for step in range(start, steps + 1):
         t0 = time.perf_counter()
-        (value, aux), grad = value_and_grad(phi)
-        _check_finite(step, value, grad, leaves)
-        grad_norm = float(optax.tree.norm(grad))
-        entry = dict(
-            step=step,
-            loss=float(value),
-            grad_norm=grad_norm,
-            phi=_as_lists(phi),
-            grad=_as_lists(grad),
-            values=_as_lists(leaves.to_params(phi)),
-            fallen=int(np.sum(aux["fallen"])),
-            seconds=time.perf_counter() - t0,
-        )
-        for key in _ESTIMATOR_COUNTS:
-            if key in aux:
-                entry[f"{key}_windows"] = int(np.sum(aux[key]))
-        history.append(entry)
-        if step < steps:
-            updates, opt_state = optimizer.update(grad, opt_state, phi)
-            phi = fresh_point(optax.apply_updates(phi, updates))
-        if callback is not None:
-            callback(entry, *((phi, opt_state) if step < steps else (None, None)))
-        bar.set_postfix(loss=f"{entry['loss']:.5g}", grad=f"{grad_norm:.3g}")
+        results = value_and_grads(phis)
+        seconds = time.perf_counter() - t0
+        for i, ((value, aux), grad) in enumerate(results):
+            if errors[i] is not None:
+                continue
+            try:
+                _check_finite(step, value, grad, leaves)
+            except NonFiniteError as error:
+                errors[i] = error
+                continue
+            entry = dict(
+                step=step,
+                loss=float(value),
+                grad_norm=float(optax.tree.norm(grad)),
+                phi=_as_lists(phis[i]),
+                grad=_as_lists(grad),
+                values=_as_lists(leaves.to_params(phis[i])),
+                fallen=int(np.sum(aux["fallen"])),
+                seconds=seconds,
+            )
+            for key in _ESTIMATOR_COUNTS:
+                if key in aux:
+                    entry[f"{key}_windows"] = int(np.sum(aux[key]))
+            histories[i].append(entry)
+            if step < steps:
+                updates, states[i] = optimizer.update(grad, states[i], phis[i])
+                phis[i] = fresh_point(optax.apply_updates(phis[i], updates))
+            if callback is not None:
+                callback(i, entry, *((phis[i], states[i]) if step < steps else (None, None)))
+        if all(e is not None for e in errors):
+            break
+        last = [h[-1] for h in histories if h]
+        if last:
+            bar.set_postfix(loss=" ".join(f"{e['loss']:.5g}" for e in last),
+                            grad=" ".join(f"{e['grad_norm']:.3g}" for e in last))
         bar.update(1)
     bar.close()
-    return phi, history
+    return [(phi, history, error) for phi, history, error in zip(phis, histories, errors)]
 
 
 class Resampled:
-    """``value_and_grad(phi)`` on a fresh training batch at every call, for :func:`tune`.
+    """``value_and_grad(phi)`` on a fresh training batch at every call, for :func:`tune` (or, with
+    :func:`estimate_points` bound, ``value_and_grads(phis)`` for :func:`tune_points`).
 
     A fixed batch of a few robots has an optimum of its own draws (pushes,
     frictions, commands), which can lie far from the population's; drawing

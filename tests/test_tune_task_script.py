@@ -6,6 +6,7 @@ checked is which points, starts and batches run and that the resumed figures
 equal those of a run that was not interrupted.
 """
 
+import copy
 import functools
 
 import numpy as np
@@ -63,7 +64,7 @@ class Stand_in:
         if self.fail_after is not None and len(self.calls) >= self.fail_after:
             raise Interrupted
         self.calls.append("tune")
-        return value_and_grad
+        return lambda phis: [value_and_grad(phi) for phi in phis]
 
 
 SWEEP = ["--sweep-points", "5", "--points-per-call", "2", "--budget", "0.4", "--starts", "0,0.15"]
@@ -92,20 +93,27 @@ def test_an_interrupted_tune1d_runs_only_the_starts_it_had_not_logged():
     sweep = script.sweep_part(Stand_in(SWEEP), _logger([]))
     whole = script.tune1d_part(Stand_in(SWEEP), sweep, _logger([]))
     assert [row["k0"] for row in whole] == [0.0, 0.15] and whole[0]["steps"] == 3  # 4 of the sweep's 10 robot-seconds
+    assert [row["side_by_side"] for row in whole] == [2, 2]
     logged = []
-    with pytest.raises(Interrupted):
+    with pytest.raises(Interrupted):  # after the starts, which ran side by side, while scoring their ends
         script.tune1d_part(Stand_in(SWEEP, fail_after=1), sweep, _logger(logged))
-    assert [row["k0"] for row in logged] == [0.0]
+    assert [row["k0"] for row in logged] == [0.0, 0.15]
+    first = copy.deepcopy(logged[0])
     study = Stand_in(SWEEP)
     resumed = script.tune1d_part(study, sweep, _logger(logged), done=list(logged))
     ends = [whole[i][end] for i in (0, 1) for end in ("final_k", "best_train_k")]
-    assert study.calls == ["tune", pytest.approx(ends)]
+    assert study.calls == [pytest.approx(ends)]
     for a, b in zip(resumed, whole):
         assert a["final_held_out"] == pytest.approx(b["final_held_out"]) and a["k"] == pytest.approx(b["k"])
     assert resumed[0]["over_sweep_best"] == pytest.approx(resumed[0]["final_held_out"] / sweep["best_held_out"])
     study = Stand_in(SWEEP)
     assert script.tune1d_part(study, sweep, _logger([]), done=resumed) == resumed
     assert study.calls == [], "a finished run's ends are not scored again"
+    rows = []
+    study = Stand_in(SWEEP)
+    script.tune1d_part(study, sweep, _logger(rows), done=[first])
+    assert study.calls == ["tune", pytest.approx(ends)] and rows[0]["k0"] == 0.15 and rows[0]["side_by_side"] == 1
+    assert rows[0]["k"] == pytest.approx(whole[1]["k"])
 
 
 def test_tune1d_compares_each_end_with_the_sweeps_best_robot_by_robot():

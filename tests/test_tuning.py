@@ -254,6 +254,39 @@ def test_a_non_finite_gradient_stops_the_run_naming_the_step_and_leaf():
     assert seen == [0, 1], "nothing of the failing step is handed on"
 
 
+def test_tune_points_runs_each_start_as_tune_would_and_stops_only_a_failing_one():
+    spec = tuning.LeafSpec(paths=("x", "y"), log=(False, False))
+    starts = [{"x": jnp.zeros(2), "y": jnp.asarray(1.0)}, {"x": jnp.asarray([3.0, 1.0]), "y": jnp.asarray(-2.0)}]
+    optimizer = optax.adam(0.05)
+    alone = [tuning.tune(_quadratic, phi0, spec, optimizer, 6, progress=False)[1] for phi0 in starts]
+    widths, seen = [], []
+    runs = tuning.tune_points(lambda phis: widths.append(len(phis)) or [_quadratic(p) for p in phis], starts, spec,
+                              optimizer, 6, progress=False, callback=lambda i, entry, *_: seen.append((i, entry["step"])))
+    assert widths == [2] * 7 and seen == [(i, s) for s in range(7) for i in (0, 1)]
+    for (_, history, error), expected in zip(runs, alone):
+        assert error is None
+        assert [e["loss"] for e in history] == [e["loss"] for e in expected]
+        assert [e["values"] for e in history] == [e["values"] for e in expected]
+
+    def poisoned(phis):
+        out = [_quadratic(p) for p in phis]
+        if len(widths) == 3:
+            (value, aux), grad = out[1]
+            out[1] = ((value, aux), dict(grad, x=jnp.full(2, jnp.inf)))
+        widths.append(len(phis))
+        return out
+
+    widths.clear()
+    (_, first, none), (stuck, second, error) = tuning.tune_points(poisoned, starts, spec, optimizer, 6, progress=False)
+    assert none is None and len(first) == 7 and [e["loss"] for e in first] == [e["loss"] for e in alone[0]]
+    assert isinstance(error, tuning.NonFiniteError) and "step 3: the gradient along x" in str(error)
+    # Its last point is the one of the failing step, where it stays.
+    assert len(second) == 3 and stuck["x"].tolist() == pytest.approx(alone[1][3]["phi"]["x"])
+    assert widths == [2] * 7, "a stopped run keeps its place in the call"
+    with pytest.raises(ValueError, match="at least one start"):
+        tuning.tune_points(poisoned, [], spec, optimizer, 6, progress=False)
+
+
 def _args(argv):
     parser = argparse.ArgumentParser()
     tune_cli.add_arguments(parser)

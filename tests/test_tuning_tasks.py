@@ -277,6 +277,44 @@ def test_estimate_of_each_kind_on_a_quadratic(task, setup, params):
     assert not bool(aux["biased"][K])
 
 
+def test_estimate_points_runs_the_points_side_by_side_on_copies_of_the_batch(task, setup, params):
+    """:func:`tuning.estimate_points` calls the rollouts once, on a batch holding a copy of the robots for
+    each point, and each point's estimate of every kind is :func:`tuning.estimate`'s of it alone."""
+    objective = _paired_objective(task, setup, params)
+    a = 3.0
+    calls = []
+
+    def gradients(obj, psi):
+        calls.append(obj.n_robots)
+        value = a * psi[K][:, 0] ** 2
+        return (value, {"score": value}), {K: 2 * a * psi[K], "swing.apex_height": jnp.zeros_like(psi[K])}
+
+    def scores(obj, psi):
+        calls.append(obj.n_robots)
+        return a * psi[K] ** 2, {"score": a * psi[K] ** 2}
+
+    phis = [{K: jnp.asarray(k, jnp.float64), "swing.apex_height": jnp.asarray(-2.5, jnp.float64)}
+            for k in (0.05, -0.02, 0.1)]
+    wide = tuning.tiled(objective, 3)
+    assert wide.n_robots == 24 and tuning.tiled(objective, 1) is objective
+    np.testing.assert_array_equal(wide.batch.disturbance.push_time[16:], objective.batch.disturbance.push_time)
+    np.testing.assert_array_equal(wide.batch.noise[K][8:16], objective.batch.noise[K])
+    for kind, program in (("first", gradients), ("zeroth", scores), ("mixed", gradients)):
+        estimator = tuning.Estimator(kind=kind)
+        calls.clear()
+        together = tuning.estimate_points(objective, phis, estimator, program)
+        assert calls == [24]
+        for phi, ((value, aux), g) in zip(phis, together):
+            (value1, aux1), g1 = tuning.estimate(objective, phi, estimator, program)
+            assert float(value) == pytest.approx(float(value1), rel=1e-12)
+            np.testing.assert_allclose(g[K], g1[K], rtol=1e-12)
+            np.testing.assert_allclose(aux["score"], aux1["score"], rtol=1e-12)
+    with pytest.raises(ValueError, match="at least one point"):
+        tuning.estimate_points(objective, [], tuning.Estimator(), gradients)
+    with pytest.raises(ValueError, match="copies must be at least 1"):
+        tuning.tiled(objective, 0)
+
+
 def test_weights_and_windows_are_checked(task, setup, params):
     with pytest.raises(ValueError, match="non-negative"):
         tuning.make_weights(fall_cost=-1.0)
