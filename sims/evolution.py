@@ -4,7 +4,7 @@ The peer of gradient tuning (:func:`sims.tuning.tune`) that needs no
 derivative: a strategy of `evosax <https://github.com/RobertTLange/evosax>`_
 samples a population of points in the optimiser coordinates of
 :mod:`sims.tuning` around its mean, the objective scores every member on the
-same batch of robots in one parallel batch (:data:`sims.tuning.sweep`:
+same batch of robots in one parallel batch (:func:`sims.tuning.sweep`:
 members x robots rollouts, batched with ``vmap``), and the strategy moves
 its mean (and, for CMA-ES, its step size and covariance) towards the better
 members. One generation simulates ``population x robots x duration``
@@ -76,7 +76,7 @@ def evolve(sweep_fn, objective, phi0: dict, strategy: str = "cma_es", *, populat
     different ranges (a gain in seconds beside logarithms of weights).
 
     Args:
-      sweep_fn: ``sweep_fn(objective, phis) -> (J, aux)`` (:data:`sims.tuning.sweep`, jitted or compiled
+      sweep_fn: ``sweep_fn(objective, phis) -> (J, aux)`` (:func:`sims.tuning.sweep`, jitted or compiled
         for ``chunk`` points).
       objective: the objective every member is scored on (the same robots), or ``objective(g)`` giving
         generation ``g``'s (a fresh batch each generation, as :class:`sims.tuning.Resampled` gives the

@@ -657,9 +657,26 @@ value_and_grad = jax.value_and_grad(loss, argnums=1, has_aux=True)
 """``value_and_grad(objective, phi) -> ((J, aux), dJ/dphi)``: reverse mode
 through the checkpointed rollout."""
 
-sweep = jax.vmap(loss, in_axes=(None, 0))
-"""``sweep(objective, phis) -> (J, aux)``: :func:`loss` at every point of
-``phis`` (leaves with a leading axis), all in one parallel batch."""
+def sweep(objective: Objective, phis: dict):
+    """:func:`loss` at every point of ``phis`` (leaves with a leading point axis), all in one parallel
+    batch: the points' robots side by side on :func:`tiled` copies of the batch, one robot axis.
+
+    Not ``vmap(loss)`` over the points: under a second ``vmap`` the batch's
+    solver loops lose their unbatched predicates (the ADMM's "does any member
+    refactor at this check", :mod:`jaxmpc.qp.admm`) to one per point, which
+    runs both branches (a refactorisation at every check) for every robot.
+
+    Returns:
+      ``(J, aux)``: (points,) values and :func:`robot_loss`'s aux with
+      leading (points, robots) axes.
+    """
+    n_points = jax.tree_util.tree_leaves(phis)[0].shape[0]
+    n = objective.n_robots
+    psi = jax.vmap(coordinates, in_axes=(None, 0))(objective, phis)
+    psi = {p: x.reshape((n_points * n,) + x.shape[2:]) for p, x in psi.items()}
+    scores, aux = robot_loss(tiled(objective, n_points), psi)
+    scores, aux = jax.tree_util.tree_map(lambda x: x.reshape((n_points, n) + x.shape[1:]), (scores, aux))
+    return jnp.mean(scores, axis=1), aux
 
 
 ESTIMATOR_KINDS = tuple(catalog.GRADIENT_ESTIMATORS)
@@ -905,7 +922,8 @@ def estimate(objective: Objective, phi: dict, estimator: Estimator, gradients=No
 def tiled(objective: Objective, copies: int) -> Objective:
     """The objective with its batch repeated ``copies`` times: robot ``c n + b`` runs robot ``b``'s scenario
     with robot ``b``'s draws, so that one batch evaluates ``copies`` points side by side on the same robots
-    (:func:`estimate_points`). One copy is the objective itself.
+    (:func:`sweep`, :func:`estimate_points`). One copy is the objective itself. Traceable (``copies``
+    static).
 
     Raises:
       ValueError: for fewer than one copy.
@@ -914,8 +932,8 @@ def tiled(objective: Objective, copies: int) -> Objective:
         raise ValueError(f"copies must be at least 1, got {copies}")
     if copies == 1:
         return objective
-    batch = jax.tree_util.tree_map(lambda x: jnp.concatenate([x] * int(copies)), objective.batch)
-    return parallel.place(objective.replace(batch=batch), False, objective.mesh)
+    return objective.replace(batch=jax.tree_util.tree_map(lambda x: jnp.concatenate([x] * int(copies)),
+                                                          objective.batch))
 
 
 def estimate_points(objective: Objective, phis, estimator: Estimator, gradients=None) -> list:
@@ -985,7 +1003,7 @@ def _estimated(objective: Objective, estimator: Estimator, scores, aux, grads):
 
 
 def stacked(points) -> dict:
-    """Points (a list of ``phi`` dicts) as one ``phi`` whose leaves have a leading point axis (:data:`sweep`'s)."""
+    """Points (a list of ``phi`` dicts) as one ``phi`` whose leaves have a leading point axis (:func:`sweep`'s)."""
     return {p: jnp.stack([jnp.asarray(x[p]) for x in points]) for p in points[0]}
 
 
@@ -996,7 +1014,7 @@ def sweep_points(sweep_fn, objective: Objective, points, chunk: int):
     program serves any number of points.
 
     Args:
-      sweep_fn: ``sweep_fn(objective, phis)``: :data:`sweep`, jitted or compiled.
+      sweep_fn: ``sweep_fn(objective, phis)``: :func:`sweep`, jitted or compiled.
       objective: the objective.
       points: the points.
       chunk: points per batch (>= 1).

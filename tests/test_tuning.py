@@ -403,6 +403,18 @@ def test_a_small_gradient_step_from_k_0_1_lowers_the_objective(objective, evalua
     assert history[1]["loss"] < history[0]["loss"]
 
 
+def test_the_sweep_is_the_objective_at_each_point_in_one_batch(objective, evaluations):
+    """:func:`tuning.sweep` runs the points' robots side by side under one ``vmap`` (tiled copies of the
+    batch): each point's value and per-robot scores are those of the objective at that point alone."""
+    points = [{K: jnp.asarray(k, jnp.float64)} for k in (0.0, 0.1)]
+    values, aux = jax.jit(tuning.sweep)(objective, tuning.stacked(points))
+    assert values.shape == (2,) and aux["score"].shape == (2, N_ROBOTS)
+    for i, k in enumerate((0.0, 0.1)):
+        (value, expected), _ = evaluations[k]
+        assert float(values[i]) == pytest.approx(float(value), rel=1e-9)
+        np.testing.assert_allclose(aux["score"][i], expected["score"], rtol=1e-9)
+
+
 def test_command_line_run_writes_history_table_and_plot(tmp_path, evaluations):
     args = _args(["--robots", str(N_ROBOTS), "--duration", str(DURATION), "--dtype", "float64", "--steps", "1",
                   "--lr", "1e-4", "--optimizer", "sgd", "--no-progress", "--out", str(tmp_path)])
