@@ -11,7 +11,8 @@
 #                    cmeel.prefix tree holding only the libraries pinocchio's module loads
 #     PARTS="rollout qp rbd walk_report tune" bash experiments/gpu_session.sh
 #     PARTS="sweep robustness" bash experiments/gpu_session.sh
-#     PARTS="lockstep" bash experiments/gpu_session.sh      (the MPC's iterations and a call's seconds, stall rule on/off)
+#     PARTS="lockstep" bash experiments/gpu_session.sh      (the MPC's iterations and a call's seconds, stall rule
+#                                                           on/off, fallen robots' controllers parked or not)
 #     PARTS="task_width" bash experiments/gpu_session.sh    (the task's loop at two widths, MPC stall rule on/off)
 #     PARTS="tune_task" bash experiments/gpu_session.sh     (issue 21's 1-D result at full size; TASK_FROM=DIR
 #                                                           resumes an earlier call's, committed under DIR)
@@ -57,16 +58,21 @@ part qp "${T_QP:-110}" python3 -m jaxmpc.cli bench qp ${QP_ARGS:---cpu-problems 
 part rbd "${T_RBD:-60}" python3 experiments/bench_rbd.py --device gpu --robots solo12,go2 --min-time 0.3 --json "$W/rbd.json"
 part walk_report "${T_WALK:-80}" python3 experiments/walk_report.py --random 64 --duration 10 --out "$W/walk_report.json"
 part tune "${T_TUNE:-110}" python3 experiments/tune_k.py --parts cost --robots ${TUNE_ROBOTS:-512} --duration 1.0 --dtype float32 --out "$W/tune"
-# The MPC's lockstep on the GPU: the task's 128 held-out robots x 3 s, one compiled loop per stall rule (8, the
-# default, and 0, OSQP's rule): each rule's run seconds and the batch's slowest MPC solve a period.
-part lockstep "${T_LOCK:-300}" python3 experiments/mpc_lockstep.py --robots ${LOCK_ROBOTS:-128} --json "$W/mpc_lockstep.json"
+# The MPC's lockstep on the GPU: the task's 128 held-out robots x 3 s at k 0.2 (where some fall), one compiled
+# loop per stall rule (LOCK_STALL, default 8 and 0, OSQP's rule) and per parking of a fallen robot's controller
+# (LOCK_PARK, default 1 and 0; the tuning tasks park): each row's run seconds and the batch's slowest MPC solve a
+# period. On the CPU (16 robots, 2026-12-25) parking cut the MPC iterations after a fall from 386 to 26 a
+# period and the batch's slowest from 476 to 408 (12.9 s against 15.4 s a call).
+part lockstep "${T_LOCK:-420}" python3 experiments/mpc_lockstep.py --robots ${LOCK_ROBOTS:-128} --k 0.2 --stall-checks ${LOCK_STALL:-8,0} --park ${LOCK_PARK:-1,0} --json "$W/mpc_lockstep.json"
 # How the task's loop scales with width and with the MPC's stall rule: the sweep's forward program at 128
 # and 4096 robots a call over 0.5 s, with MPCParams.stall_checks 8 (the default since 2026-12-22) and 0
 # (OSQP's rule, which the 244 s below ran under), each compiled apart; its line per call gives the seconds.
 # On 2026-12-22 (H100, float32) a call of 4 points x 128 robots x 3 s took 244 s (81 ms a control step;
 # compiling 41.5 s more): the batch's MPC solves ran in lockstep to its slowest robot's ADMM iterations, 4000
 # in most periods, float32's rounding floor on the hardest QPs (RESULTS.md), which the stall rule stops at
-# 750 at most; a call should cost about the same at any width until the GPU is full.
+# 750 at most. It does not cost the same at any width: on an H200 (2026-12-25, 0.5 s, stall rule 8) a call of
+# 1 point x 128 robots took 17.0 s and one of 2 points x 128 robots 44.6 s (55.1 s with fallen robots parked, on
+# another H200), no faster a robot-step than this project's 2-core CPU; where the time goes is not measured yet.
 part task_width "${T_WIDTH:-560}" bash -c 'for p in ${WIDTH_POINTS:-1 32}; do for s in ${WIDTH_STALL:-8 0}; do python3 experiments/tune_task.py --parts sweep --duration 0.5 --robots 128 --held-out 128 --sweep-points $p --points-per-call $p --mpc-stall-checks $s --dtype float32 --out "$0/task_width_s${s}_$p"; done; done' "$W"
 # tune_task resumes from TASK_FROM (a folder of an earlier call's results.json, committed) when set: the
 # sweep's calls and tune1d's starts logged there with the same settings are not run again.
