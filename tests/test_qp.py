@@ -138,7 +138,7 @@ def test_float64_matches_osqp_and_proxqp(name, solved64, references):
 def test_float32_matches_osqp_and_proxqp(name, solved32, references):
     """Every float32 solve is usable and near the references. Which problems end SOLVED_INACCURATE (at
     their rounding floor, after max_iter) depends on how XLA rounds on the CPU at hand: on an AMD EPYC
-    (2026-12-25) one sparse problem of 112 did, on the Intel machines before none; its solution is
+    (2026-12-25) one sparse problem of 112 did, on earlier sessions' machines none; its solution is
     checked like the others'."""
     res, ref = solved32[name], references[name]
     assert res.x.dtype == np.float32
@@ -308,8 +308,8 @@ def test_solved_inaccurate_at_max_iter():
 @pytest.mark.parametrize("seed", [0, 5, 6])
 def test_a_stalled_float32_solve_stops_at_its_rounding_floor(seed):
     """In float32, tolerances of 1e-6 lie below what the iterate can reach on these problems: OSQP's rule
-    runs to max_iter; ``stall_checks`` stops as SOLVED_INACCURATE within half the budget (a quarter on the
-    Intel machines of 2026-12-22, 1175 iterations for seed 5 on an AMD EPYC, 2026-12-25), as close
+    runs to max_iter; ``stall_checks`` stops as SOLVED_INACCURATE within half the budget (a quarter on earlier
+    sessions' machines, 1175 iterations for seed 5 on an AMD EPYC, 2026-12-25), as close
     to the float64 solution as the full budget's iterate within a few units of rounding. In float64 the same rule does not
     fire: the result is the default's, bit for bit."""
     P, q, A, l, u = problems.feasible(np.random.default_rng(seed), 20, 30, 5)
