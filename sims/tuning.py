@@ -671,11 +671,9 @@ def sweep(objective: Objective, phis: dict):
       leading (points, robots) axes.
     """
     n_points = jax.tree_util.tree_leaves(phis)[0].shape[0]
-    n = objective.n_robots
-    psi = jax.vmap(coordinates, in_axes=(None, 0))(objective, phis)
-    psi = {p: x.reshape((n_points * n,) + x.shape[2:]) for p, x in psi.items()}
-    scores, aux = robot_loss(tiled(objective, n_points), psi)
-    scores, aux = jax.tree_util.tree_map(lambda x: x.reshape((n_points, n) + x.shape[1:]), (scores, aux))
+    points = [{p: x[i] for p, x in phis.items()} for i in range(n_points)]
+    psi = _side_by_side([coordinates(objective, phi) for phi in points])
+    scores, aux = _per_point(robot_loss(tiled(objective, n_points), psi), n_points)
     return jnp.mean(scores, axis=1), aux
 
 
@@ -936,6 +934,18 @@ def tiled(objective: Objective, copies: int) -> Objective:
                                                           objective.batch))
 
 
+def _side_by_side(psis):
+    """Several points' per-robot coordinates (a list of path -> (robots, ...)) as one batch's, point after
+    point: the robot order of :func:`tiled`."""
+    return jax.tree_util.tree_map(lambda *xs: jnp.concatenate(xs), *psis)
+
+
+def _per_point(tree, n_points: int):
+    """A :func:`tiled` batch's per-robot results (leading axis ``n_points * robots``) with a leading point
+    axis: (n_points, robots, ...)."""
+    return jax.tree_util.tree_map(lambda x: x.reshape((n_points, x.shape[0] // n_points) + x.shape[1:]), tree)
+
+
 def estimate_points(objective: Objective, phis, estimator: Estimator, gradients=None) -> list:
     """:func:`estimate` at each of ``phis`` (a list of points), their rollouts side by side in one batch of
     :func:`tiled` copies of the objective's robots: on a GPU, where a batch's closed loop costs about the
@@ -965,24 +975,19 @@ def estimate_points(objective: Objective, phis, estimator: Estimator, gradients=
         # Before the rollouts, not after them in zeroth_order.
         _check_paired(objective, estimator.kind)
     wide = tiled(objective, len(phis))
-    join = lambda *xs: jnp.concatenate(xs)
     if estimator.kind == "zeroth":
         if gradients is None:
             gradients = robot_loss
-        psi = jax.tree_util.tree_map(join, *[coordinates(objective, phi) for phi in phis])
-        scores, aux = gradients(wide, psi)
+        scores, aux = gradients(wide, _side_by_side([coordinates(objective, phi) for phi in phis]))
         grads = None
     else:
         if gradients is None:
             gradients = functools.partial(window_gradients, window=estimator.window, truncate=estimator.truncate)
-        psi = jax.tree_util.tree_map(join, *[window_points(objective, phi, estimator.window) for phi in phis])
+        psi = _side_by_side([window_points(objective, phi, estimator.window) for phi in phis])
         (scores, aux), grads = gradients(wide, psi)
-    n = objective.n_robots
-    out = []
-    for i in range(len(phis)):
-        part = functools.partial(jax.tree_util.tree_map, lambda x: x[i * n:(i + 1) * n])
-        out.append(_estimated(objective, estimator, part(scores), part(aux), None if grads is None else part(grads)))
-    return out
+    per_point = _per_point((scores, aux, grads), len(phis))
+    return [_estimated(objective, estimator, *jax.tree_util.tree_map(lambda x: x[i], per_point))
+            for i in range(len(phis))]
 
 
 def _estimated(objective: Objective, estimator: Estimator, scores, aux, grads):
